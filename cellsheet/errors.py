@@ -1,0 +1,64 @@
+"""One exception family for everything cellsheet reports to a user.
+
+The CLI prints ``str(error)`` on one line and exits non-zero; the Python API raises.
+Every message names *where* (key, line, step, cell) so a user can act on it.
+"""
+
+from __future__ import annotations
+
+
+class CellsheetError(Exception):
+    """Base of every error cellsheet raises on purpose."""
+
+    exit_code = 1
+
+
+class SceneError(CellsheetError):
+    """A scene file or scene value is wrong: names the key and, when known, the line."""
+
+    exit_code = 2
+
+    def __init__(self, message: str, *, key: str | None = None, line: int | None = None,
+                 source: str | None = None):
+        self.key, self.line, self.source = key, line, source
+        where = []
+        if source:
+            where.append(str(source) + (f":{line}" if line else ""))
+        elif line:
+            where.append(f"line {line}")
+        if key:
+            where.append(f"key '{key}'")
+        prefix = ", ".join(where)
+        super().__init__(f"{prefix}: {message}" if prefix else message)
+
+
+class PluginError(CellsheetError):
+    """A rule is unknown, conflicting, or broke the hook contract."""
+
+    exit_code = 2
+
+
+class InitialConditionError(SceneError):
+    """The initial positions (generated or read from a file) are unusable."""
+
+
+class NumericalInstabilityError(CellsheetError):
+    """The state became non-finite or moved implausibly far: names step, cell and cause."""
+
+    exit_code = 3
+
+    def __init__(self, message: str, *, step: int | None = None, cell: int | None = None):
+        self.step, self.cell = step, cell
+        where = []
+        if step is not None:
+            where.append(f"step {step}")
+        if cell is not None:
+            where.append(f"cell {cell}")
+        super().__init__(("numerical instability at " + ", ".join(where) + ": " + message)
+                         if where else "numerical instability: " + message)
+
+
+class OutputError(CellsheetError):
+    """The output file cannot be written (exists, unwritable, or not a cellsheet file)."""
+
+    exit_code = 4

@@ -1,0 +1,85 @@
+"""Every extension point of a step, grouped by phase, one prefix (``cellsheet_``).
+
+The scheduler fixes the order *between* phases:
+
+    geometry -> velocity/motility drifts -> integrate -> advance -> constrain -> wrap
+             -> division (gates, placement, divided) -> observe
+
+*Inside* a phase results combine so that registration order cannot matter: drift
+contributions are summed, division gates are AND-ed; ``cellsheet_integrate`` and
+``cellsheet_division_place`` are ``firstresult`` hooks with exactly one provider (checked when
+the simulation is configured). Implementations take whole arrays and return whole arrays;
+no hook is called per cell. Implementations must not give their arguments defaults (pluggy
+ignores them); they may accept any subset of the arguments below.
+"""
+
+from __future__ import annotations
+
+import pluggy
+
+PROJECT = "cellsheet"
+hookspec = pluggy.HookspecMarker(PROJECT)
+hookimpl = pluggy.HookimplMarker(PROJECT)
+
+
+# -- set-up ---------------------------------------------------------------------------------
+@hookspec
+def cellsheet_setup(sim, tissue):
+    """Once, after the initial tissue exists: add columns, draw initial state."""
+
+
+# -- drifts (summed) ---------------------------------------------------------------------------
+@hookspec
+def cellsheet_velocity_drift(sim, tissue, geometry):
+    """A contribution (N, 2) to dv/dt, evaluated on the state at the start of the step."""
+
+
+@hookspec
+def cellsheet_motility_drift(sim, tissue, geometry):
+    """A contribution (N, 2) to dm/dt, evaluated on the state at the start of the step."""
+
+
+# -- integration ------------------------------------------------------------------------------
+@hookspec(firstresult=True)
+def cellsheet_integrate(sim, tissue, dv, dm, dt):
+    """Advance position, velocity and motility by one step from the summed drifts.
+    Exactly one provider. Returns True."""
+
+
+@hookspec
+def cellsheet_advance(sim, tissue, dt):
+    """Advance internal processes (e.g. Ornstein-Uhlenbeck noise) after the integrator; they
+    were read by the drifts of this step, so the update stays explicit."""
+
+
+@hookspec
+def cellsheet_constrain(sim, tissue):
+    """In-place constraints on the new state (e.g. motility damping at the wall)."""
+
+
+# -- division ---------------------------------------------------------------------------------
+@hookspec
+def cellsheet_division_gate(sim, tissue, geometry):
+    """A boolean mask (N,) of cells this rule allows to divide now; gates are AND-ed.
+    ``geometry`` is that of the state after this step's update."""
+
+
+@hookspec(firstresult=True)
+def cellsheet_division_place(sim, tissue, geometry, mothers):
+    """Daughter positions (k, 2) for mother rows ``mothers``. Exactly one provider."""
+
+
+@hookspec
+def cellsheet_divided(sim, tissue, mothers, daughters):
+    """After cells divided (columns already copied to daughters): adjust either side."""
+
+
+# -- observation ------------------------------------------------------------------------------
+@hookspec
+def cellsheet_observe(sim, tissue, geometry):
+    """Observers due at this step read the state; ``geometry`` matches the state."""
+
+
+@hookspec
+def cellsheet_finish(sim):
+    """The run ended (normally or by an error): flush and close."""

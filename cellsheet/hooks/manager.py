@@ -1,0 +1,70 @@
+"""Finding rules (entry points), building the plugin manager of one scene, checking contracts."""
+
+from __future__ import annotations
+
+from importlib import metadata
+
+import pluggy
+
+from ..errors import PluginError
+from . import hookspecs
+
+ENTRY_POINT_GROUP = "cellsheet.rules"
+SINGLE_PROVIDER = ("cellsheet_integrate", "cellsheet_division_place")
+
+
+def available_rules() -> dict[str, type]:
+    """Every rule class installed under the ``cellsheet.rules`` entry-point group."""
+    found = {}
+    for ep in metadata.entry_points(group=ENTRY_POINT_GROUP):
+        try:
+            cls = ep.load()
+        except Exception as exc:  # a broken third-party plugin must not hide the others
+            raise PluginError(f"rule '{ep.name}' ({ep.value}) failed to load: {exc}") from None
+        found[ep.name] = cls
+    return found
+
+
+def rule_version(obj) -> str:
+    """Version of the distribution a rule comes from ('' when unknown)."""
+    module = type(obj).__module__.split(".")[0]
+    try:
+        dists = metadata.packages_distributions().get(module, [])
+        return metadata.version(dists[0]) if dists else ""
+    except Exception:
+        return ""
+
+
+def make_manager() -> pluggy.PluginManager:
+    pm = pluggy.PluginManager(hookspecs.PROJECT)
+    pm.add_hookspecs(hookspecs)
+    return pm
+
+
+def register(pm: pluggy.PluginManager, rule, name: str | None = None) -> None:
+    name = name or getattr(rule, "name", None) or type(rule).__name__
+    if pm.has_plugin(name):
+        raise PluginError(f"two rules are named '{name}'")
+    try:
+        pm.register(rule, name=name)
+    except pluggy.PluginValidationError as exc:
+        raise PluginError(f"rule '{name}' breaks the hook contract: {exc}") from None
+
+
+def providers(pm: pluggy.PluginManager, hook: str) -> list[str]:
+    return [impl.plugin_name for impl in getattr(pm.hook, hook).get_hookimpls()]
+
+
+def check_contracts(pm: pluggy.PluginManager, dividing: bool) -> None:
+    """firstresult hooks must have exactly one provider (when the phase runs at all)."""
+    for hook in SINGLE_PROVIDER:
+        if hook == "cellsheet_division_place" and not dividing:
+            continue
+        names = providers(pm, hook)
+        if len(names) > 1:
+            raise PluginError(f"conflicting rules: {', '.join(sorted(names))} all provide "
+                              f"{hook}; enable exactly one")
+        if not names:
+            hint = {"cellsheet_integrate": "enable an integrator such as 'euler_maruyama'",
+                    "cellsheet_division_place": "enable 'division'"}[hook]
+            raise PluginError(f"no rule provides {hook}: {hint}")

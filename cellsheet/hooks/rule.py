@@ -1,0 +1,30 @@
+"""Base class of rules. Any object with the same attributes works; this one is a convenience."""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+
+class Rule:
+    """A rule is a plugin object: hook implementations plus what it needs.
+
+    ``name``      the name scenes use (``[rules.NAME]``).
+    ``Params``    an attrs class of its parameters (see ``cellsheet.scene.param``), or None.
+    ``needs``     geometry products it reads (see ``cellsheet.geometry.PRODUCTS``).
+    ``columns``   tissue columns it adds: name -> (shape, dtype, default).
+    ``every``     for observers: the cadence in steps (None = not an observer).
+    """
+
+    name: ClassVar[str] = ""
+    Params: ClassVar[type | None] = None
+    needs: ClassVar[frozenset] = frozenset()
+    columns: ClassVar[dict] = {}
+    every: int | None = None
+
+    def __init__(self, params=None):
+        if params is None and self.Params is not None:
+            params = self.Params()
+        self.params = params
+
+    def __repr__(self) -> str:
+        return f"<rule {self.name}>"

@@ -1,0 +1,201 @@
+"""HDF5 output in the contract of docs/output.md.
+
+Per-cell data are contiguous ragged arrays (the CF "count" representation): frame k is rows
+``offset[k] : offset[k] + count[k]`` of every ``/cells/*`` dataset. Datasets are created up
+front and the file is switched to SWMR mode, so every flushed frame survives a crash and the
+file can be read while it is written.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import attrs
+import h5py
+import numpy as np
+
+from ..errors import OutputError
+from ..hooks import Rule, hookimpl
+
+CELL_FIELDS = {  # name -> (trailing shape, dtype)
+    "id": ((), np.int64),
+    "parent": ((), np.int64),
+    "position": ((2,), np.float64),
+    "velocity": ((2,), np.float64),
+    "motility": ((2,), np.float64),
+    "area": ((), np.float64),
+    "neighbours": ((), np.int32),
+}
+FRAME_FIELDS = {"step": np.int64, "time": np.float64, "offset": np.int64, "count": np.int64}
+
+
+class FrameWriter(Rule):
+    """Observer writing a frame every ``every`` steps (and the first and last states)."""
+
+    name = "hdf5_output"
+    needs = frozenset({"areas", "coordination"})
+
+    def __init__(self, path, every: int, *, overwrite: bool = False, vertices: bool = False):
+        super().__init__()
+        self.path = Path(path)
+        self.every = int(every)
+        self.overwrite = overwrite
+        self.store_vertices = vertices
+        if vertices:
+            self.needs = self.needs | {"polygons"}
+        if self.path.exists() and not overwrite:
+            raise OutputError(f"output file exists: {self.path} (use --overwrite to replace it)")
+        self.file: h5py.File | None = None
+        self._last_step = -1
+
+    # -- file lifecycle ----------------------------------------------------------------------
+    def _open(self, sim) -> None:
+        from .. import __version__
+        from ..scene import scene_to_toml
+
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            f = h5py.File(self.path, "w", libver="latest")
+        except OSError as exc:
+            raise OutputError(f"cannot write {self.path}: {exc}") from None
+        f.attrs["scene"] = scene_to_toml(sim.scene)
+        f.attrs["seed"] = sim.seed
+        f.attrs["cellsheet_version"] = __version__
+        f.attrs["plugins"] = json.dumps(sim.rule_versions(), sort_keys=True)
+        f.attrs["dt"] = sim.dt
+        f.attrs["height"] = sim.boundary.height
+        f.attrs["x_min"] = sim.boundary.x_min
+        frames = f.create_group("frames")
+        for name, dtype in FRAME_FIELDS.items():
+            frames.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype, chunks=(256,))
+        cells = f.create_group("cells")
+        for name, (shape, dtype) in CELL_FIELDS.items():
+            cells.create_dataset(name, shape=(0, *shape), maxshape=(None, *shape), dtype=dtype,
+                                 chunks=(8192, *shape))
+        if self.store_vertices:
+            cells.create_dataset("vertex_count", shape=(0,), maxshape=(None,), dtype=np.int32,
+                                 chunks=(8192,))
+            frames.create_dataset("vertex_offset", shape=(0,), maxshape=(None,), dtype=np.int64,
+                                  chunks=(256,))
+            f.create_dataset("vertices", shape=(0, 2), maxshape=(None, 2), dtype=np.float64,
+                             chunks=(16384, 2))
+        f.swmr_mode = True
+        self.file = f
+
+    @staticmethod
+    def _append(ds, values) -> None:
+        values = np.asarray(values)
+        n = ds.shape[0]
+        ds.resize(n + len(values), axis=0)
+        ds[n:] = values
+
+    @hookimpl
+    def cellsheet_observe(self, sim, tissue, geometry):
+        if sim.step_index == self._last_step:
+            return
+        if self.file is None:
+            self._open(sim)
+        f = self.file
+        rows = f["cells/id"].shape[0]
+        self._append(f["frames/step"], [sim.step_index])
+        self._append(f["frames/time"], [sim.time])
+        self._append(f["frames/offset"], [rows])
+        self._append(f["frames/count"], [len(tissue)])
+        values = {"id": tissue.ids, "parent": tissue["parent"], "position": tissue.position,
+                  "velocity": tissue.velocity, "motility": tissue.motility,
+                  "area": geometry.areas, "neighbours": geometry.coordination}
+        for name, v in values.items():
+            self._append(f["cells/" + name], v)
+        if self.store_vertices:
+            poly = geometry.polygons
+            self._append(f["frames/vertex_offset"], [f["vertices"].shape[0]])
+            self._append(f["cells/vertex_count"], poly.count)
+            self._append(f["vertices"], poly.vertices)
+        f.flush()
+        self._last_step = sim.step_index
+
+    @hookimpl
+    def cellsheet_finish(self, sim):
+        if self.file is not None:
+            self.file.flush()
+            self.file.close()
+            self.file = None
+
+
+@attrs.frozen
+class Frame:
+    """One stored frame, as arrays."""
+
+    step: int
+    time: float
+    id: np.ndarray
+    parent: np.ndarray
+    position: np.ndarray
+    velocity: np.ndarray
+    motility: np.ndarray
+    area: np.ndarray
+    neighbours: np.ndarray
+    polygons: list | None = None
+
+
+class RunFile:
+    """Read access to a cellsheet output file: ``run.frame(k)``, ``run.times``, ``run.scene``."""
+
+    def __init__(self, path):
+        self.path = Path(path)
+        try:
+            self.h5 = h5py.File(self.path, "r", libver="latest", swmr=True)
+        except OSError as exc:
+            raise OutputError(f"cannot read {self.path}: {exc}") from None
+        if "frames" not in self.h5 or "cells" not in self.h5:
+            raise OutputError(f"{self.path} is not a cellsheet output file")
+
+    @property
+    def scene(self) -> str:
+        return self.h5.attrs["scene"]
+
+    @property
+    def seed(self) -> int:
+        return int(self.h5.attrs["seed"])
+
+    @property
+    def steps(self) -> np.ndarray:
+        return self.h5["frames/step"][:]
+
+    @property
+    def times(self) -> np.ndarray:
+        return self.h5["frames/time"][:]
+
+    def __len__(self) -> int:
+        return self.h5["frames/step"].shape[0]
+
+    def frame(self, k: int) -> Frame:
+        n = len(self)
+        if not -n <= k < n:
+            raise IndexError(f"frame {k} out of range ({n} frames)")
+        k %= n
+        lo = int(self.h5["frames/offset"][k])
+        hi = lo + int(self.h5["frames/count"][k])
+        get = {name: self.h5["cells/" + name][lo:hi] for name in CELL_FIELDS}
+        polygons = None
+        if "vertices" in self.h5:
+            counts = self.h5["cells/vertex_count"][lo:hi]
+            v0 = int(self.h5["frames/vertex_offset"][k])
+            verts = self.h5["vertices"][v0: v0 + int(counts.sum())]
+            polygons = np.split(verts, np.cumsum(counts)[:-1])
+        return Frame(step=int(self.h5["frames/step"][k]), time=float(self.h5["frames/time"][k]),
+                     polygons=polygons, **get)
+
+    def close(self) -> None:
+        self.h5.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def open_run(path) -> RunFile:
+    return RunFile(path)

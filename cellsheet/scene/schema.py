@@ -1,0 +1,93 @@
+"""The scene: every setting of a run, validated into frozen attrs classes."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import attrs
+
+from .params import param
+
+
+@attrs.frozen
+class RunConfig:
+    seed: int = param(1, min=0, doc="root of the run's SeedSequence")
+    dt: float = param(0.01, unit="hr", min=0.0, strict_min=True,
+                      doc="time step", source="paper: Δt = 0.01 hr")
+    steps: int = param(10000, min=0, doc="number of steps", source="paper: 10⁴ steps")
+    max_step_fraction: float = param(
+        0.5, min=0.0, strict_min=True,
+        doc="largest displacement per step allowed, as a fraction of the smallest cell's "
+            "radius √(A/π); beyond it the run stops with a numerical-instability error")
+
+
+@attrs.frozen
+class InitialConfig:
+    kind: str = param("hexagonal", choices=("hexagonal", "file"),
+                      doc="a jittered hexagonal sheet, or positions read from a file")
+    columns: int = param(38, min=1, doc="hexagonal: columns of cells along x")
+    rows: int = param(40, min=1, doc="hexagonal: rows along y (sets the strip height)")
+    mean_area: float = param(7.1, unit="µm²", min=0.0, strict_min=True,
+                             doc="hexagonal: lattice cell area",
+                             source="paper: ⟨Ā⟩ at t = 0 ≈ 7.1 µm²")
+    x_start: float = param(2.0, unit="µm", doc="hexagonal: x of the first column")
+    jitter: float = param(0.05, min=0.0, doc="hexagonal: Gaussian jitter, in lattice spacings")
+    file: str = param("", doc="file: path to .csv (x, y per line) or .npy (N, 2), relative "
+                               "to the scene file")
+
+
+@attrs.frozen
+class DomainConfig:
+    height: float = param(0.0, unit="µm", min=0.0,
+                          doc="strip height L_y (periodic in y); 0 = from the initial sheet")
+    x_min: float = param(0.0, unit="µm", doc="position of the wall")
+
+
+@attrs.frozen
+class BoundaryConfig:
+    alpha_radius: float = param(6.0, unit="µm", min=0.0, strict_min=True,
+                                doc="alpha shape: Delaunay triangles with a larger "
+                                    "circumradius are outside the tissue")
+    r_offset: float = param(4.0, unit="µm", min=0.0, strict_min=True,
+                            doc="outward offset of the alpha shape on which ghosts sit")
+    ghost_spacing: float = param(2.0, unit="µm", min=0.0, strict_min=True,
+                                 doc="largest spacing of ghosts along the offset curve")
+    wall_zone: float = param(2.0, unit="µm", min=0.0,
+                             doc="ghosts with x <= x_min + wall_zone are rear (wall) ghosts")
+    triangulator: str = param("auto", choices=("auto", "triangle", "qhull"),
+                              doc="Delaunay backend")
+
+
+@attrs.frozen
+class OutputConfig:
+    path: str = param("", doc="HDF5 output file (relative to the working directory); "
+                               "empty = no file unless -o is given")
+    every: int = param(100, min=1, doc="store a frame every this many steps")
+    figure: bool = param(True, doc="write a PNG of the final tessellation beside the output")
+    vertices: bool = param(False, doc="also store every cell's Voronoi polygon per frame")
+
+
+@attrs.frozen
+class RuleConfig:
+    name: str
+    enabled: bool
+    params: Any  # the rule's own attrs Params instance
+    table: dict  # the table as resolved (defaults filled), for the output file
+
+
+@attrs.frozen
+class Scene:
+    run: RunConfig
+    initial: InitialConfig
+    domain: DomainConfig
+    boundary: BoundaryConfig
+    output: OutputConfig
+    rules: dict  # name -> RuleConfig, in the order the scene lists them
+    source: str = ""  # path of the scene file, for messages
+    base_dir: str = "."  # directory relative paths in the scene refer to
+
+    def active_rules(self) -> list[RuleConfig]:
+        return [r for r in self.rules.values() if r.enabled]
+
+    def params(self, rule: str):
+        return self.rules[rule].params

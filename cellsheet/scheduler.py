@@ -1,0 +1,363 @@
+"""The scheduler: one Simulation owns the tissue, the boundary, the random stream and the
+rules of its scene, and runs the phases of each step in a fixed order."""
+
+from __future__ import annotations
+
+import time as _time
+from collections import defaultdict
+from pathlib import Path
+from typing import Iterable
+
+import numpy as np
+
+from .boundary import Boundary
+from .errors import InitialConditionError, NumericalInstabilityError, PluginError
+from .geometry import PRODUCTS, Geometry
+from .hooks.manager import (available_rules, check_contracts, make_manager, providers,
+                            register, rule_version)
+from .initial import hexagonal_sheet, read_positions
+from .scene import Scene
+from .tissue import Tissue
+
+
+class Simulation:
+    """A configured run of one scene.
+
+    ``rules`` are extra rule objects (custom plugins) registered beside the scene's rules.
+    ``seed`` overrides the scene's seed. Randomness comes from one ``SeedSequence``: its first
+    child draws the initial condition, its second drives the dynamics, so a resumed or
+    re-run simulation with the same seed gives the same numbers.
+    """
+
+    def __init__(self, scene: Scene, rules: Iterable = (), *, seed: int | None = None,
+                 registry: dict | None = None, observers: Iterable = ()):
+        self.scene = scene
+        self.seed = scene.run.seed if seed is None else int(seed)
+        root = np.random.SeedSequence(self.seed)
+        init_seq, dyn_seq = root.spawn(2)
+        self.rng = np.random.default_rng(dyn_seq)
+        self.dt = scene.run.dt
+        self.step_index = 0
+        self.profile: dict[str, float] = defaultdict(float)
+        self.profiling = False
+
+        positions, height = self._initial_positions(np.random.default_rng(init_seq))
+        b = scene.boundary
+        self.boundary = Boundary(height=height, x_min=scene.domain.x_min,
+                                 alpha_radius=b.alpha_radius, r_offset=b.r_offset,
+                                 ghost_spacing=b.ghost_spacing, wall_zone=b.wall_zone,
+                                 backend=b.triangulator)
+        self.tissue = Tissue(positions)
+        self._geometry: Geometry | None = None
+        self._geometry_version = -1
+
+        # -- rules of this scene, nothing more ------------------------------------------
+        self.pm = make_manager()
+        self.rules: dict[str, object] = {}
+        registry = available_rules() if registry is None else registry
+        for cfg in scene.active_rules():
+            cls = registry.get(cfg.name)
+            if cls is None:
+                raise PluginError(f"rule '{cfg.name}' is not installed")
+            self._add(cls(cfg.params), cfg.name)
+        for rule in list(rules) + list(observers):
+            self._add(rule)
+        self.dividing = bool(providers(self.pm, "cellsheet_division_place") or
+                             providers(self.pm, "cellsheet_division_gate"))
+        if self.dividing and not providers(self.pm, "cellsheet_division_gate"):
+            raise PluginError("division is enabled but no division gate is: enable at least "
+                              "'division_timer'")
+        check_contracts(self.pm, self.dividing)
+        for rule in self.rules.values():
+            for name, (shape, dtype, default) in getattr(rule, "columns", {}).items():
+                self.tissue.add_column(name, shape, dtype, default)
+        self.pm.hook.cellsheet_setup(sim=self, tissue=self.tissue)
+        self._finished = False
+
+    # -- construction -------------------------------------------------------------------
+    def _initial_positions(self, rng: np.random.Generator) -> tuple[np.ndarray, float]:
+        ini, dom = self.scene.initial, self.scene.domain
+        if ini.kind == "hexagonal":
+            pts, height = hexagonal_sheet(ini.columns, ini.rows, ini.mean_area,
+                                          dom.x_min + ini.x_start, ini.jitter, rng)
+            height = dom.height or height
+        else:
+            if not ini.file:
+                raise InitialConditionError("kind = 'file' needs initial.file", key="initial.file")
+            path = Path(ini.file)
+            if not path.is_absolute():
+                path = Path(self.scene.base_dir) / path
+            pts = read_positions(path)
+            if dom.height <= 0:
+                raise InitialConditionError("positions from a file need domain.height > 0",
+                                            key="domain.height")
+            height = dom.height
+        bad = ~np.isfinite(pts).all(axis=1)
+        if bad.any():
+            raise InitialConditionError(f"initial position {int(np.flatnonzero(bad)[0])} is not "
+                                        "finite", key="initial")
+        behind = pts[:, 0] < dom.x_min
+        if behind.any():
+            k = int(np.flatnonzero(behind)[0])
+            raise InitialConditionError(f"initial position {k} has x = {pts[k, 0]:g} behind the "
+                                        f"wall at x_min = {dom.x_min:g}", key="initial")
+        if ini.kind == "file":
+            out = (pts[:, 1] < 0) | (pts[:, 1] >= height)
+            if out.any():
+                k = int(np.flatnonzero(out)[0])
+                raise InitialConditionError(f"initial position {k} has y = {pts[k, 1]:g} outside "
+                                            f"[0, {height:g})", key="initial")
+        return pts, float(height)
+
+    def _add(self, rule, name: str | None = None) -> None:
+        name = name or getattr(rule, "name", "") or type(rule).__name__
+        for need in getattr(rule, "needs", ()):
+            if need not in PRODUCTS:
+                raise PluginError(f"rule '{name}' needs unknown geometry product '{need}'; "
+                                  f"known: {', '.join(PRODUCTS)}")
+        register(self.pm, rule, name)
+        self.rules[name] = rule
+
+    def add_rule(self, rule) -> None:
+        """Register a custom rule object after construction (before the first step)."""
+        if self.step_index:
+            raise PluginError("rules can only be added before the first step")
+        self._add(rule)
+        for cname, (shape, dtype, default) in getattr(rule, "columns", {}).items():
+            self.tissue.add_column(cname, shape, dtype, default)
+        impls = getattr(self.pm.hook, "cellsheet_setup").get_hookimpls()
+        self._call([i for i in impls if self.pm.get_plugin(i.plugin_name) is rule],
+                   sim=self, tissue=self.tissue)
+        self.dividing = self.dividing or bool(providers(self.pm, "cellsheet_division_gate"))
+        check_contracts(self.pm, self.dividing)
+
+    # -- state ----------------------------------------------------------------------------
+    @property
+    def time(self) -> float:
+        return self.step_index * self.dt
+
+    @property
+    def geometry(self) -> Geometry:
+        """The Voronoi geometry of the current state (built on first use, then cached)."""
+        if self._geometry is None or self._geometry_version != self.tissue.version:
+            self._geometry = Geometry(self.tissue.position.copy(), self.boundary)
+            self._geometry_version = self.tissue.version
+        return self._geometry
+
+    def needs(self, phase_rules) -> set[str]:
+        out = set()
+        for rule in phase_rules:
+            out |= set(getattr(rule, "needs", ()))
+        return out
+
+    def _sync_area(self, geo: Geometry) -> None:
+        if "areas" in geo.__dict__:
+            self.tissue["area"] = geo.areas
+
+    @staticmethod
+    def _call(impls, **kwargs):
+        """Call hook implementations directly (only the ones given), pluggy-style arguments."""
+        return [impl.function(*[kwargs[a] for a in impl.argnames]) for impl in impls]
+
+    def _impls(self, hook: str):
+        return getattr(self.pm.hook, hook).get_hookimpls()
+
+    # -- the step ---------------------------------------------------------------------------
+    def step(self) -> None:
+        """Advance one time step through every phase."""
+        tissue, hook, dt = self.tissue, self.pm.hook, self.dt
+        clock = _time.perf_counter
+        t0 = clock()
+        geo = self.geometry
+        for need in self._step_needs:
+            getattr(geo, need)
+        self._sync_area(geo)
+        t1 = clock()
+        self.profile["geometry"] += t1 - t0
+
+        n = len(tissue)
+        dv = self._summed("cellsheet_velocity_drift", n, geo)
+        dm = self._summed("cellsheet_motility_drift", n, geo)
+        t2 = clock()
+        self.profile["drifts"] += t2 - t1
+
+        before = tissue.position.copy()
+        hook.cellsheet_integrate(sim=self, tissue=tissue, dv=dv, dm=dm, dt=dt)
+        hook.cellsheet_advance(sim=self, tissue=tissue, dt=dt)
+        hook.cellsheet_constrain(sim=self, tissue=tissue)
+        self.boundary.wrap(tissue.position)
+        tissue.touch()
+        self.step_index += 1
+        self._guard(before, geo)
+        t3 = clock()
+        self.profile["integrate"] += t3 - t2
+
+        if self.dividing:
+            self._divide()
+        t4 = clock()
+        self.profile["division"] += t4 - t3
+        self._observe()
+        self.profile["observe"] += clock() - t4
+
+    def _summed(self, hookname: str, n: int, geo: Geometry) -> np.ndarray:
+        total = np.zeros((n, 2))
+        for impl in self._impls(hookname):
+            t = _time.perf_counter()
+            out = impl.function(*[{"sim": self, "tissue": self.tissue, "geometry": geo}[a]
+                                  for a in impl.argnames])
+            if out is not None:
+                out = np.asarray(out, dtype=np.float64)
+                if out.shape != (n, 2):
+                    raise PluginError(f"rule '{impl.plugin_name}' returned shape {out.shape} from "
+                                      f"{hookname}; expected ({n}, 2)")
+                total += out
+            if self.profiling:
+                self.profile["rule:" + impl.plugin_name] += _time.perf_counter() - t
+        return total
+
+    def _guard(self, before: np.ndarray, geo: Geometry) -> None:
+        """Fail clearly (step, cell, cause) on non-finite state or a jump larger than a
+        fraction of the smallest cell's radius."""
+        t = self.tissue
+        for col in ("position", "velocity", "motility"):
+            bad = ~np.isfinite(t[col]).all(axis=1)
+            if bad.any():
+                k = int(np.flatnonzero(bad)[0])
+                raise NumericalInstabilityError(f"{col} became non-finite", step=self.step_index,
+                                                cell=int(t.ids[k]))
+        d = t.position - before
+        d[:, 1] -= self.boundary.height * np.round(d[:, 1] / self.boundary.height)
+        jump = np.hypot(d[:, 0], d[:, 1])
+        k = int(np.argmax(jump)) if len(jump) else 0
+        if len(jump) and "areas" in geo.__dict__:
+            radius = np.sqrt(max(float(np.min(geo.areas)), 0.0) / np.pi)
+            limit = self.scene.run.max_step_fraction * radius
+            if jump[k] > limit:
+                raise NumericalInstabilityError(
+                    f"moved {jump[k]:.3g} µm in one step, more than {limit:.3g} µm "
+                    f"(run.max_step_fraction x smallest cell radius); reduce run.dt or stiffen "
+                    f"less", step=self.step_index, cell=int(t.ids[k]))
+
+    def _divide(self) -> None:
+        """Gates (cheap ones first, stopping when none pass), placement, bookkeeping."""
+        tissue = self.tissue
+        impls = self._impls("cellsheet_division_gate")
+        impls.sort(key=lambda i: bool(getattr(self.pm.get_plugin(i.plugin_name), "needs", ())))
+        mask = np.ones(len(tissue), dtype=bool)
+        geo = None
+        for impl in impls:
+            plugin = self.pm.get_plugin(impl.plugin_name)
+            if getattr(plugin, "needs", ()) and geo is None:
+                geo = self.geometry
+            allowed = impl.function(*[{"sim": self, "tissue": tissue, "geometry": geo}[a]
+                                      for a in impl.argnames])
+            allowed = np.asarray(allowed, dtype=bool)
+            if allowed.shape != mask.shape:
+                raise PluginError(f"rule '{impl.plugin_name}' returned a gate of shape "
+                                  f"{allowed.shape}; expected ({len(tissue)},)")
+            mask &= allowed
+            if not mask.any():
+                return
+        mothers = np.flatnonzero(mask)
+        geo = self.geometry
+        daughters_at = self.pm.hook.cellsheet_division_place(sim=self, tissue=tissue,
+                                                             geometry=geo, mothers=mothers)
+        daughters_at = np.asarray(daughters_at, dtype=np.float64).reshape(len(mothers), 2)
+        self.boundary.wrap(daughters_at)
+        daughters = tissue.divide(mothers, daughters_at, self.time)
+        self.pm.hook.cellsheet_divided(sim=self, tissue=tissue, mothers=mothers,
+                                       daughters=daughters)
+
+    # -- observers --------------------------------------------------------------------------
+    def _due_observers(self, final: bool = False):
+        due = []
+        for impl in self._impls("cellsheet_observe"):
+            plugin = self.pm.get_plugin(impl.plugin_name)
+            every = getattr(plugin, "every", None)
+            if final or not every or self.step_index % every == 0:
+                due.append((impl, plugin))
+        return due
+
+    def _observe(self, final: bool = False, only_undue: bool = False) -> None:
+        due = self._due_observers(final)
+        if only_undue:
+            regular = {impl.plugin_name for impl, _ in self._due_observers()}
+            due = [(i, p) for i, p in due if i.plugin_name not in regular]
+        if not due:
+            return
+        geo = self.geometry
+        for _, plugin in due:
+            for need in getattr(plugin, "needs", ()):
+                getattr(geo, need)
+        self._sync_area(geo)
+        self._call([impl for impl, _ in due], sim=self, tissue=self.tissue, geometry=geo)
+
+    @property
+    def _step_needs(self) -> set[str]:
+        """Products the drift rules read every step (observers ask on their own steps)."""
+        cached = getattr(self, "_step_needs_cache", None)
+        if cached is None:
+            rules = [self.pm.get_plugin(i.plugin_name) for hook in
+                     ("cellsheet_velocity_drift", "cellsheet_motility_drift")
+                     for i in self._impls(hook)]
+            cached = self._step_needs_cache = self.needs(rules)
+        return cached
+
+    # -- running ----------------------------------------------------------------------------
+    def run(self, steps: int | None = None, progress: bool = False) -> "Simulation":
+        """Run ``steps`` steps (default: the scene's), observing at step 0 and at the end."""
+        steps = self.scene.run.steps if steps is None else int(steps)
+        bar = None
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=steps, unit="step", dynamic_ncols=True, leave=True)
+        try:
+            if self.step_index == 0:
+                self._observe(final=True)
+            last = self.step_index + steps
+            while self.step_index < last:
+                self.step()
+                if bar is not None:
+                    bar.update(1)
+                    if self.step_index % 20 == 0:
+                        bar.set_postfix(cells=len(self.tissue), t=f"{self.time:.1f}h",
+                                        refresh=False)
+            if steps:  # the last state is always observed, once
+                self._observe(final=True, only_undue=True)
+        finally:
+            if bar is not None:
+                bar.close()
+        return self
+
+    def finish(self) -> None:
+        if not self._finished:
+            self._finished = True
+            self.pm.hook.cellsheet_finish(sim=self)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.finish()
+
+    # -- provenance and checkpoints ---------------------------------------------------------
+    def rule_versions(self) -> dict[str, str]:
+        return {name: rule_version(rule) for name, rule in self.rules.items()}
+
+    def state_dict(self) -> dict:
+        """Everything needed to continue bit-identically: tissue, clock, random stream."""
+        return {"step": self.step_index, "next_id": self.tissue.next_id,
+                "rng": self.rng.bit_generator.state, "tissue": self.tissue.snapshot()}
+
+    def load_state(self, state: dict) -> None:
+        snap = state["tissue"]
+        tissue = Tissue(snap["position"])
+        for name, col in snap.items():
+            tissue.add_column(name, col.shape[1:], col.dtype, 0)
+            tissue[name] = col
+        tissue._next_id = int(state["next_id"])
+        self.tissue = tissue
+        self.step_index = int(state["step"])
+        self.rng.bit_generator.state = state["rng"]
+        self._geometry = None

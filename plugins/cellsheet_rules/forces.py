@@ -1,0 +1,116 @@
+"""Terms of the velocity equation  dv/dt = -α₁v + κm + Σ_j F(r_ij, A_i) + F_wall.
+
+Sign convention: the pair force on cell i is F_i = -∂U/∂r · r̂_ij with r_ij = r_i - r_j, so
+repulsion (U decreasing with r) pushes i away from j and attraction pulls it back. Each cell
+feels the potential built on its *own* area A_i (the paper's U(r_ij, A_i)), so F_ij ≠ -F_ji
+in general.
+"""
+
+from __future__ import annotations
+
+import attrs
+import numpy as np
+
+from cellsheet.hooks import Rule, hookimpl
+from cellsheet.scene import param
+
+
+class VelocityDamping(Rule):
+    """-α₁ v."""
+
+    name = "velocity_damping"
+
+    @attrs.frozen
+    class Params:
+        alpha1: float = param(1.0, unit="1/hr", min=0.0, doc="velocity damping α₁",
+                              source="chosen: relaxation time 1 hr (see docs/parameters.md)")
+
+    @hookimpl
+    def cellsheet_velocity_drift(self, tissue):
+        return -self.params.alpha1 * tissue.velocity
+
+
+class Propulsion(Rule):
+    """κ m: the motility vector drives the velocity. κ = 0 is the paper's ablation."""
+
+    name = "propulsion"
+
+    @attrs.frozen
+    class Params:
+        kappa: float = param(1.0, unit="1/hr", min=0.0, doc="velocity-motility coupling κ",
+                             source="chosen (see docs/parameters.md)")
+
+    @hookimpl
+    def cellsheet_velocity_drift(self, tissue):
+        if self.params.kappa == 0.0:
+            return None
+        return self.params.kappa * tissue.motility
+
+
+def pair_force(r: np.ndarray, a: np.ndarray, U0: float, U1: float, r_a: float) -> np.ndarray:
+    """Radial force -dU/dr of U = U0 exp(-(r/a)²) + U1 H(r-a-r_a)(r-a-r_a)² (positive = push)."""
+    repel = 2.0 * U0 * r / a**2 * np.exp(-((r / a) ** 2))
+    stretch = r - a - r_a
+    attract = np.where(stretch > 0.0, 2.0 * U1 * stretch, 0.0)
+    return repel - attract
+
+
+class PairPotential(Rule):
+    """Σ_j over Voronoi neighbours of -∇U(r_ij, A_i), a(A) = √(A/π)."""
+
+    name = "pair_potential"
+    needs = frozenset({"neighbours", "areas"})
+
+    @attrs.frozen
+    class Params:
+        U0: float = param(60.0, unit="µm²/hr²", min=0.0, doc="repulsion strength U₀",
+                          source="chosen (see docs/parameters.md)")
+        U1: float = param(2.0, unit="1/hr²", min=0.0, doc="harmonic attraction constant U₁",
+                          source="chosen (see docs/parameters.md)")
+        r_a: float = param(1.5, unit="µm", min=0.0,
+                           doc="gap r_a between the repulsive scale a(A) and the onset of "
+                               "attraction", source="chosen (see docs/parameters.md)")
+
+    @hookimpl
+    def cellsheet_velocity_drift(self, tissue, geometry):
+        nb = geometry.neighbours
+        p = self.params
+        sep = nb.separation
+        r = np.hypot(sep[:, 0], sep[:, 1])
+        a = np.sqrt(np.maximum(geometry.areas, 0.0) / np.pi)[nb.i]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            f = np.where(r > 0, pair_force(r, a, p.U0, p.U1, p.r_a) / r, 0.0)
+        n = len(tissue)
+        return np.column_stack([np.bincount(nb.i, weights=f * sep[:, 0], minlength=n),
+                                np.bincount(nb.i, weights=f * sep[:, 1], minlength=n)])
+
+
+class Wall(Rule):
+    """The wall at x = x_min: harmonic repulsion U = k(x₀ - x)² for x ≤ x₀ and motility
+    damping m_x ← m_x (1 - e^{-|x|}) for x ≤ x₀ (x measured from the wall)."""
+
+    name = "wall"
+
+    @attrs.frozen
+    class Params:
+        k: float = param(100.0, unit="1/hr²", min=0.0, doc="wall stiffness k",
+                         source="chosen (see docs/parameters.md)")
+        x0: float = param(2.0, unit="µm", min=0.0, doc="range of the wall x₀",
+                          source="paper: x₀ = 2 µm")
+        damp_motility: bool = param(True, doc="apply the paper's motility damping near the wall")
+
+    @hookimpl
+    def cellsheet_velocity_drift(self, sim, tissue):
+        x = tissue.position[:, 0] - sim.boundary.x_min
+        out = np.zeros((len(tissue), 2))
+        near = x <= self.params.x0
+        out[near, 0] = 2.0 * self.params.k * (self.params.x0 - x[near])
+        return out
+
+    @hookimpl
+    def cellsheet_constrain(self, sim, tissue):
+        if not self.params.damp_motility:
+            return
+        x = tissue.position[:, 0] - sim.boundary.x_min
+        near = x <= self.params.x0
+        tissue.motility[near, 0] *= 1.0 - np.exp(-np.abs(x[near]))

@@ -1,0 +1,108 @@
+"""Terms of the motility equation  dm/dt = -α₂m + σ_i η_i + β Σ_j (m_j - m_i) + D g_i."""
+
+from __future__ import annotations
+
+import attrs
+import numpy as np
+
+from cellsheet.hooks import Rule, hookimpl
+from cellsheet.scene import param
+
+
+class MotilityDecay(Rule):
+    """-α₂ m."""
+
+    name = "motility_decay"
+
+    @attrs.frozen
+    class Params:
+        alpha2: float = param(1.0, unit="1/hr", min=0.0, doc="motility damping α₂",
+                              source="chosen (see docs/parameters.md)")
+
+    @hookimpl
+    def cellsheet_motility_drift(self, tissue):
+        return -self.params.alpha2 * tissue.motility
+
+
+class OUNoise(Rule):
+    """σ_i η_i with τ dη/dt = -η + ξ (ξ unit white noise), σ_i = σ₀ max(2 - ρ_i/ρ₀, 0),
+    ρ_i = 1/A_i. The noise state η is a tissue column ("eta"), inherited at division."""
+
+    name = "ou_noise"
+    needs = frozenset({"areas"})
+    columns = {"eta": ((2,), np.float64, 0.0)}
+
+    @attrs.frozen
+    class Params:
+        sigma0: float = param(2.0, unit="µm/hr^1.5", min=0.0, doc="noise amplitude σ₀",
+                              source="chosen (see docs/parameters.md)")
+        rho0: float = param(1.0 / 7.1, unit="1/µm²", min=0.0, strict_min=True,
+                            doc="characteristic density ρ₀",
+                            source="chosen: 1/⟨Ā⟩(t=0), so σ_i = σ₀ at the initial density")
+        tau: float = param(0.5, unit="hr", min=0.0, strict_min=True,
+                           doc="correlation time τ of η", source="chosen")
+        stationary_start: bool = param(True, doc="draw η(0) from the stationary law "
+                                                 "N(0, 1/(2τ)) instead of starting at 0")
+
+    @hookimpl
+    def cellsheet_setup(self, sim, tissue):
+        if self.params.stationary_start:
+            tissue["eta"] = sim.rng.normal(0.0, np.sqrt(0.5 / self.params.tau), (len(tissue), 2))
+
+    def sigma(self, areas: np.ndarray) -> np.ndarray:
+        with np.errstate(divide="ignore"):
+            rho = 1.0 / areas
+        return self.params.sigma0 * np.maximum(2.0 - rho / self.params.rho0, 0.0)
+
+    @hookimpl
+    def cellsheet_motility_drift(self, tissue, geometry):
+        return self.sigma(geometry.areas)[:, None] * tissue["eta"]
+
+    @hookimpl
+    def cellsheet_advance(self, sim, tissue, dt):
+        # Euler-Maruyama for τ dη = -η dt + dW
+        tau = self.params.tau
+        eta = tissue["eta"]
+        xi = sim.rng.standard_normal(eta.shape)
+        eta += (-eta * dt + np.sqrt(dt) * xi) / tau
+
+
+class Alignment(Rule):
+    """β Σ_j (m_j - m_i) over Voronoi neighbours."""
+
+    name = "alignment"
+    needs = frozenset({"neighbours"})
+
+    @attrs.frozen
+    class Params:
+        beta: float = param(0.16, unit="1/hr", min=0.0, doc="motility alignment β",
+                            source="paper: β = 0.12 and 0.16 in its figures")
+
+    @hookimpl
+    def cellsheet_motility_drift(self, tissue, geometry):
+        if self.params.beta == 0.0:
+            return None
+        nb = geometry.neighbours
+        m = tissue.motility
+        diff = m[nb.j] - m[nb.i]
+        n = len(tissue)
+        return self.params.beta * np.column_stack([
+            np.bincount(nb.i, weights=diff[:, 0], minlength=n),
+            np.bincount(nb.i, weights=diff[:, 1], minlength=n)])
+
+
+class FrontBias(Rule):
+    """D g_i: g_i is the normalised sum of vectors from the cell's centroid to the front
+    ghosts its Voronoi cell touches (zero for cells that touch none)."""
+
+    name = "front_bias"
+    needs = frozenset({"front_ghosts"})
+
+    @attrs.frozen
+    class Params:
+        D: float = param(3.0, unit="µm/hr²", min=0.0, doc="strength D of the bias to free space",
+                         source="chosen (see docs/parameters.md)")
+
+    @hookimpl
+    def cellsheet_motility_drift(self, geometry):
+        return self.params.D * geometry.front_ghosts
