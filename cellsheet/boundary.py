@@ -32,7 +32,7 @@ class Boundary:
 
     height: float
     x_min: float = 0.0
-    alpha_radius: float = 6.0
+    alpha_radius: float = 12.0
     r_offset: float = 4.0
     ghost_spacing: float = 2.0
     wall_zone: float = 2.0
@@ -69,6 +69,10 @@ class Boundary:
     # ---------------------------------------------------------------------------------
     def alpha_shape(self, points: np.ndarray):
         """Alpha shape of the periodic extension of ``points`` as a shapely geometry."""
+        return self._alpha(points)[0]
+
+    def _alpha(self, points: np.ndarray):
+        """(alpha shape, its boundary edges as segments (E, 2, 2)) of the periodic extension."""
         ext, _ = self.periodic_images(points)
         if len(ext) >= 3:
             tris = delaunay(ext, self.backend)
@@ -79,6 +83,7 @@ class Boundary:
         covered = np.zeros(len(ext), dtype=bool)
         covered[kept.ravel()] = True
         parts = []
+        bnd = np.empty((0, 2), dtype=np.int64)
         if len(kept):
             edges = np.concatenate([kept[:, [0, 1]], kept[:, [1, 2]], kept[:, [2, 0]]])
             lo = np.minimum(edges[:, 0], edges[:, 1])
@@ -90,13 +95,14 @@ class Boundary:
         lonely = ext[~covered]
         if len(lonely):
             parts.append(shapely.multipoints(lonely))
+        segments = ext[bnd]
         if not parts:
-            return shapely.GeometryCollection()
-        return shapely.union_all(parts) if len(parts) > 1 else parts[0]
+            return shapely.GeometryCollection(), segments
+        return (shapely.union_all(parts) if len(parts) > 1 else parts[0]), segments
 
     def ghosts(self, points: np.ndarray) -> Ghosts:
         """Ghost particles for the current positions (regenerated every step)."""
-        shape = self.alpha_shape(points)
+        shape, segments = self._alpha(points)
         if shape.is_empty:
             return Ghosts(np.empty((0, 2)), np.empty(0, dtype=bool), shape)
         grown = shapely.buffer(shape, self.r_offset, quad_segs=8)
@@ -112,8 +118,36 @@ class Boundary:
             samples.append(shapely.get_coordinates(shapely.line_interpolate_point(ring, d)))
         g = np.concatenate(samples)
         g = g[(g[:, 1] >= 0.0) & (g[:, 1] < self.height)]
+        g = g[~_cuts_an_edge(g, segments)]
         front = g[:, 0] > self.x_min + self.wall_zone
         return Ghosts(g, front, shape)
+
+
+def _cuts_an_edge(ghosts: np.ndarray, segments: np.ndarray) -> np.ndarray:
+    """Ghosts inside the diametral circle of a boundary edge (p, q), i.e. (g-p)·(g-q) < 0.
+
+    Such a ghost could replace the Delaunay edge p-q and so cut two neighbouring boundary cells
+    apart (it happens for edges longer than 2 r_offset); dropping it keeps every boundary edge
+    of the alpha shape a Voronoi contact, so the sheet stays connected wherever its alpha shape
+    is."""
+    if len(ghosts) == 0 or len(segments) == 0:
+        return np.zeros(len(ghosts), dtype=bool)
+    mid = 0.5 * (segments[:, 0] + segments[:, 1])
+    half = 0.5 * np.hypot(*(segments[:, 1] - segments[:, 0]).T)
+    out = np.zeros(len(ghosts), dtype=bool)
+    long = half > 0.0
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(ghosts)
+    rmax = float(half.max())
+    # candidate (edge, ghost) pairs within the largest half-length, then the exact test
+    for e, near in enumerate(tree.query_ball_point(mid, rmax)):
+        if not near or not long[e]:
+            continue
+        near = np.asarray(near)
+        d = np.hypot(*(ghosts[near] - mid[e]).T)
+        out[near[d < half[e]]] = True
+    return out
 
 
 def _tissue_faces(points: np.ndarray, oriented_edges: np.ndarray) -> list:

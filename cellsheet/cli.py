@@ -45,6 +45,9 @@ def main(argv=None) -> int:
     except CellsheetError as exc:
         print(f"cellsheet: error: {exc}", file=sys.stderr)
         return exc.exit_code
+    except BrokenPipeError:  # output piped into `head` and the like: not an error
+        sys.stdout = open(os.devnull, "w")
+        return 0
     except KeyboardInterrupt:
         print("cellsheet: interrupted; frames written so far are kept", file=sys.stderr)
         return 130
@@ -110,9 +113,17 @@ def _run(args) -> int:
 
 
 def _plugins() -> int:
-    from .hooks.manager import available_rules
+    from .hooks import hookspecs
+    from .hooks.manager import ENTRY_POINT_GROUP, available_rules
     from .scene import describe_params
 
+    print("hooks (in the order of a step):")
+    for hook in [h for h in vars(hookspecs) if h.startswith("cellsheet_")]:
+        fn = getattr(hookspecs, hook)
+        first = (fn.__doc__ or "").strip().splitlines()[0]
+        kind = " [firstresult]" if fn.cellsheet_spec.get("firstresult") else ""
+        print(f"  {hook}{kind}: {first}")
+    print(f"\nrules (entry-point group '{ENTRY_POINT_GROUP}'):")
     for name, cls in sorted(available_rules().items()):
         hooks = sorted(a for a in dir(cls) if a.startswith("cellsheet_"))
         doc = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""

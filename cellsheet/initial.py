@@ -50,6 +50,7 @@ def read_positions(path: Path) -> np.ndarray:
 
 def _read_csv(path: Path) -> np.ndarray:
     rows = []
+    header_seen = False
     for lineno, line in enumerate(path.read_text().splitlines(), start=1):
         s = line.strip()
         if not s or s.startswith("#"):
@@ -58,7 +59,8 @@ def _read_csv(path: Path) -> np.ndarray:
         try:
             vals = [float(p) for p in parts]
         except ValueError:
-            if not rows and lineno == 1:  # header
+            if not rows and not header_seen:  # one header line before the numbers
+                header_seen = True
                 continue
             raise InitialConditionError(f"{path}:{lineno}: not two numbers: {s!r}",
                                         key="initial.file") from None

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from importlib import metadata
 
 import pluggy
@@ -25,11 +26,16 @@ def available_rules() -> dict[str, type]:
     return found
 
 
+@functools.lru_cache(maxsize=None)
+def _distributions() -> dict:
+    return metadata.packages_distributions()
+
+
 def rule_version(obj) -> str:
     """Version of the distribution a rule comes from ('' when unknown)."""
     module = type(obj).__module__.split(".")[0]
     try:
-        dists = metadata.packages_distributions().get(module, [])
+        dists = _distributions().get(module, [])
         return metadata.version(dists[0]) if dists else ""
     except Exception:
         return ""

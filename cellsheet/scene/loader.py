@@ -39,8 +39,10 @@ class _Locator:
         where = self.where(dotted)
         return where[1] if where else None
 
-    def where(self, dotted: str) -> tuple[str, int] | None:
+    def where(self, dotted: str, only: str | None = None) -> tuple[str, int] | None:
         for source, lines in self.files:
+            if only is not None and source != only:
+                continue
             table = ""
             for lineno, raw in enumerate(lines, start=1):
                 line = raw.split("#", 1)[0].strip()
@@ -61,8 +63,6 @@ class _Locator:
 def _read_toml(path: Path, locator: _Locator, seen: tuple = ()) -> dict:
     if not path.exists():
         raise SceneError(f"scene file not found: {path}")
-    if path.resolve() in seen:
-        raise SceneError(f"'extends' makes a cycle through {path}", key="extends")
     text = path.read_text(encoding="utf-8")
     locator.add(str(path), text)
     try:
@@ -71,13 +71,27 @@ def _read_toml(path: Path, locator: _Locator, seen: tuple = ()) -> dict:
         m = re.search(r"line (\d+)", str(exc))
         raise SceneError(f"not valid TOML: {exc}", source=str(path),
                          line=int(m.group(1)) if m else None) from None
+    # a relative positions file is relative to the scene file that names it
+    ini = data.get("initial")
+    if isinstance(ini, dict) and isinstance(ini.get("file"), str) and ini["file"] \
+            and not Path(ini["file"]).is_absolute():
+        ini["file"] = str((path.parent / ini["file"]).resolve())
     base = data.pop("extends", None)
     if base is None:
         return data
+    here = locator.where("extends", only=str(path))
+    line = here[1] if here else None
     if not isinstance(base, str):
-        raise SceneError("expected a path string", key="extends", source=str(path),
-                         line=locator("extends"))
-    parent = _read_toml((path.parent / base), locator, seen + (path.resolve(),))
+        raise SceneError("expected a path string", key="extends", source=str(path), line=line)
+    target = path.parent / base
+    seen = seen + (path.resolve(),)
+    if target.resolve() in seen:
+        raise SceneError(f"'extends' makes a cycle through {target}", key="extends",
+                         source=str(path), line=line)
+    if not target.exists():
+        raise SceneError(f"scene file not found: {target}", key="extends", source=str(path),
+                         line=line)
+    parent = _read_toml(target, locator, seen)
     return _merge(parent, data)
 
 
@@ -138,10 +152,10 @@ def scene_from_dict(data: dict, *, registry: dict | None = None, source: str = "
     locator = locator or _Locator()
 
     def locate(key: str):
-        return locator(key)
+        return None if key in locator.from_cli else locator(key)
 
     def err(msg, key):
-        where = locator.where(key)
+        where = None if key in locator.from_cli else locator.where(key)
         src = where[0] if where else (source if key not in locator.from_cli else "--set")
         return SceneError(msg, key=key, line=where[1] if where else None, source=src or None)
 
@@ -191,6 +205,8 @@ def scene_from_dict(data: dict, *, registry: dict | None = None, source: str = "
 
 
 def _with_source(exc: SceneError, locator: _Locator, source: str) -> SceneError:
+    if exc.key and exc.key in locator.from_cli:
+        return SceneError(exc.args[0].split(": ", 1)[-1], key=exc.key, source="--set")
     if exc.key and exc.source is None:
         where = locator.where(exc.key)
         if where:

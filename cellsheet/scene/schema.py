@@ -45,7 +45,7 @@ class DomainConfig:
 
 @attrs.frozen
 class BoundaryConfig:
-    alpha_radius: float = param(6.0, unit="µm", min=0.0, strict_min=True,
+    alpha_radius: float = param(12.0, unit="µm", min=0.0, strict_min=True,
                                 doc="alpha shape: Delaunay triangles with a larger "
                                     "circumradius are outside the tissue")
     r_offset: float = param(4.0, unit="µm", min=0.0, strict_min=True,
