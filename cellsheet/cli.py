@@ -20,7 +20,9 @@ def _parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     run = sub.add_parser("run", help="run a scene")
-    run.add_argument("scene", help="scene TOML file")
+    run.add_argument("scene", nargs="?", help="scene TOML file (not with --resume)")
+    run.add_argument("--resume", metavar="OUT.h5",
+                     help="continue the run stored in OUT.h5 from its last checkpoint")
     run.add_argument("-o", "--output", help="HDF5 output file (default: the scene's output.path)")
     run.add_argument("--seed", type=int, help="override run.seed")
     run.add_argument("--steps", type=int, help="override run.steps")
@@ -61,34 +63,62 @@ def main(argv=None) -> int:
 
 
 def _run(args) -> int:
-    from .errors import SceneError
+    import signal
+
+    from .errors import Interrupted, SceneError
     from .io import FrameWriter
+    from .io.checkpoint import Checkpointer, resume
     from .scene import load_scene
     from .scheduler import Simulation
 
-    overrides = list(args.set)
-    if args.steps is not None:
-        if args.steps < 0:
-            raise SceneError("--steps must be >= 0")
-        overrides.append(f"run.steps={args.steps}")
-    if args.seed is not None:
-        if args.seed < 0:
-            raise SceneError("--seed must be >= 0")
-        overrides.append(f"run.seed={args.seed}")
-    scene = load_scene(args.scene, overrides)
-    out = args.output or scene.output.path
-    observers = []
-    writer = None
-    if out:
-        writer = FrameWriter(out, scene.output.every, overwrite=args.overwrite,
-                             vertices=scene.output.vertices)
-        observers.append(writer)
-    sim = Simulation(scene, observers=observers)
+    if args.resume:
+        if args.scene or args.set or args.seed is not None or args.output:
+            raise SceneError("--resume takes the scene, seed and output from the file; "
+                             "give only --resume OUT.h5 [--steps N]")
+        sim, writer = resume(args.resume, steps=args.steps)
+        scene, out = sim.scene, str(writer.path)
+    else:
+        if not args.scene:
+            raise SceneError("give a scene file (or --resume OUT.h5)")
+        overrides = list(args.set)
+        if args.steps is not None:
+            if args.steps < 0:
+                raise SceneError("--steps must be >= 0")
+            overrides.append(f"run.steps={args.steps}")
+        if args.seed is not None:
+            if args.seed < 0:
+                raise SceneError("--seed must be >= 0")
+            overrides.append(f"run.seed={args.seed}")
+        scene = load_scene(args.scene, overrides)
+        out = args.output or scene.output.path
+        observers = []
+        writer = None
+        if out:
+            writer = FrameWriter(out, scene.output.every, overwrite=args.overwrite,
+                                 vertices=scene.output.vertices)
+            observers += [writer, Checkpointer(writer, scene.output.checkpoint_every)]
+        sim = Simulation(scene, observers=observers)
     sim.profiling = args.profile
+
+    def request_stop(signum, frame):
+        sim.stop_requested = signal.Signals(signum).name
+
+    previous = {sig: signal.signal(sig, request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     progress = not args.quiet and sys.stderr.isatty()
     start = time.perf_counter()
-    with sim:
-        sim.run(progress=progress)
+    try:
+        with sim:
+            try:
+                sim.run(max(scene.run.steps - sim.step_index, 0), progress=progress)
+            except Interrupted:
+                if writer is not None and writer.checkpointer is not None:
+                    writer.checkpointer.write(sim)
+                    raise Interrupted(sim.stop_requested, sim.step_index).with_hint(
+                        f"checkpoint written; continue with: cellsheet run --resume {out}")
+                raise
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     wall = time.perf_counter() - start
     png = None
     if out and scene.output.figure and not args.no_figure:

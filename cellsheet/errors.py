@@ -12,6 +12,11 @@ class CellsheetError(Exception):
 
     exit_code = 1
 
+    def with_hint(self, hint: str) -> "CellsheetError":
+        """The same error with a hint appended to its one-line message."""
+        self.args = (f"{self.args[0]}; {hint}",) + self.args[1:]
+        return self
+
 
 class SceneError(CellsheetError):
     """A scene file or scene value is wrong: names the key and, when known, the line."""
@@ -62,3 +67,13 @@ class OutputError(CellsheetError):
     """The output file cannot be written (exists, unwritable, or not a cellsheet file)."""
 
     exit_code = 4
+
+
+class Interrupted(CellsheetError):
+    """The run was stopped by a signal (Ctrl-C, SIGTERM) after a complete step."""
+
+    exit_code = 130
+
+    def __init__(self, signal_name: str, step: int):
+        self.signal_name, self.step = signal_name, step
+        super().__init__(f"interrupted by {signal_name} after step {step}")

@@ -11,7 +11,7 @@ from typing import Iterable
 import numpy as np
 
 from .boundary import Boundary
-from .errors import InitialConditionError, NumericalInstabilityError, PluginError
+from .errors import InitialConditionError, Interrupted, NumericalInstabilityError, PluginError
 from .geometry import PRODUCTS, Geometry
 from .hooks.manager import (available_rules, check_contracts, make_manager, providers,
                             register, rule_version)
@@ -73,6 +73,7 @@ class Simulation:
                 self.tissue.add_column(name, shape, dtype, default)
         self.pm.hook.cellsheet_setup(sim=self, tissue=self.tissue)
         self._finished = False
+        self.stop_requested: str | None = None  # set by a signal handler; honoured between steps
 
     # -- construction -------------------------------------------------------------------
     def _initial_positions(self, rng: np.random.Generator) -> tuple[np.ndarray, float]:
@@ -318,6 +319,8 @@ class Simulation:
             last = self.step_index + steps
             while self.step_index < last:
                 self.step()
+                if self.stop_requested:
+                    raise Interrupted(self.stop_requested, self.step_index)
                 if bar is not None:
                     bar.update(1)
                     if self.step_index % 20 == 0:

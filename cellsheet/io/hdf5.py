@@ -9,6 +9,7 @@ file can be read while it is written.
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import attrs
@@ -36,18 +37,61 @@ class FrameWriter(Rule):
     name = "hdf5_output"
     needs = frozenset({"areas", "coordination"})
 
-    def __init__(self, path, every: int, *, overwrite: bool = False, vertices: bool = False):
+    def __init__(self, path, every: int, *, overwrite: bool = False, vertices: bool = False,
+                 append_after: int | None = None):
         super().__init__()
         self.path = Path(path)
         self.every = int(every)
         self.overwrite = overwrite
         self.store_vertices = vertices
+        self.checkpointer = None
         if vertices:
             self.needs = self.needs | {"polygons"}
-        if self.path.exists() and not overwrite:
-            raise OutputError(f"output file exists: {self.path} (use --overwrite to replace it)")
         self.file: h5py.File | None = None
         self._last_step = -1
+        if append_after is not None:
+            self._reopen(int(append_after))
+        elif self.path.exists() and not overwrite:
+            raise OutputError(f"output file exists: {self.path} (use --overwrite to replace it)")
+
+    def _reopen(self, step: int) -> None:
+        """Continue an existing file: drop every frame stored after ``step``."""
+        try:
+            f = h5py.File(self.path, "a", libver="latest")
+        except OSError:
+            # A writer killed mid-run leaves the file's SWMR status flags set: it still reads,
+            # but cannot be reopened for writing. Copy it (it is small next to the run) and
+            # continue in the copy.
+            f = self._rebuild()
+        steps = f["frames/step"][:]
+        k = int(np.searchsorted(steps, step, side="right"))
+        rows = int(f["frames/offset"][k - 1] + f["frames/count"][k - 1]) if k else 0
+        for name in FRAME_FIELDS:
+            f["frames/" + name].resize(k, axis=0)
+        for name in CELL_FIELDS:
+            f["cells/" + name].resize(rows, axis=0)
+        if "vertices" in f:
+            v0 = int(f["frames/vertex_offset"][k]) if k < len(steps) else f["vertices"].shape[0]
+            f["frames/vertex_offset"].resize(k, axis=0)
+            f["cells/vertex_count"].resize(rows, axis=0)
+            f["vertices"].resize(v0, axis=0)
+        f.swmr_mode = True
+        self.file = f
+        self._last_step = int(steps[k - 1]) if k else -1
+
+    def _rebuild(self) -> h5py.File:
+        tmp = self.path.with_name(self.path.name + ".resume")
+        try:
+            with h5py.File(self.path, "r", libver="latest", swmr=True) as src, \
+                    h5py.File(tmp, "w", libver="latest") as dst:
+                for key, value in src.attrs.items():
+                    dst.attrs[key] = value
+                for name in src:
+                    src.copy(src[name], dst, name=name)
+            os.replace(tmp, self.path)
+            return h5py.File(self.path, "a", libver="latest")
+        except OSError as exc:
+            raise OutputError(f"cannot append to {self.path}: {exc}") from None
 
     # -- file lifecycle ----------------------------------------------------------------------
     def _open(self, sim) -> None:
@@ -66,6 +110,7 @@ class FrameWriter(Rule):
         f.attrs["dt"] = sim.dt
         f.attrs["height"] = sim.boundary.height
         f.attrs["x_min"] = sim.boundary.x_min
+        f.attrs["base_dir"] = str(Path(sim.scene.base_dir).resolve())
         frames = f.create_group("frames")
         for name, dtype in FRAME_FIELDS.items():
             frames.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype, chunks=(256,))
@@ -80,6 +125,9 @@ class FrameWriter(Rule):
                                   chunks=(256,))
             f.create_dataset("vertices", shape=(0, 2), maxshape=(None, 2), dtype=np.float64,
                              chunks=(16384, 2))
+        from .checkpoint import create_checkpoint_group
+
+        create_checkpoint_group(f, sim)
         f.swmr_mode = True
         self.file = f
 

@@ -65,6 +65,9 @@ class OutputConfig:
     every: int = param(100, min=1, doc="store a frame every this many steps")
     figure: bool = param(True, doc="write a PNG of the final tessellation beside the output")
     vertices: bool = param(False, doc="also store every cell's Voronoi polygon per frame")
+    checkpoint_every: int = param(1000, min=0,
+                                  doc="rewrite the checkpoint in the output file every this "
+                                      "many steps (0: only when interrupted)")
 
 
 @attrs.frozen
