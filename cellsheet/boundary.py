@@ -23,7 +23,7 @@ class Ghosts:
 
     points: np.ndarray  # (G, 2)
     front: np.ndarray  # (G,) bool
-    shape: object  # shapely geometry of the alpha shape (extended strip), for plots
+    segments: np.ndarray  # (E, 2, 2) oriented boundary edges of the alpha shape (extended strip)
 
 
 @attrs.define
@@ -67,60 +67,146 @@ class Boundary:
         return ext, src
 
     # ---------------------------------------------------------------------------------
-    def alpha_shape(self, points: np.ndarray):
-        """Alpha shape of the periodic extension of ``points`` as a shapely geometry."""
-        return self._alpha(points)[0]
-
-    def _alpha(self, points: np.ndarray):
-        """(alpha shape, its boundary edges as segments (E, 2, 2)) of the periodic extension."""
+    def alpha_edges(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Boundary of the alpha shape of the periodic extension of ``points``:
+        (oriented boundary edges as segments (E, 2, 2) with the tissue on their left,
+        points that belong to no alpha triangle (K, 2))."""
         ext, _ = self.periodic_images(points)
+        kept = np.empty((0, 3), dtype=np.int64)
         if len(ext) >= 3:
             tris = delaunay(ext, self.backend)
-            _, radius = circumcenters(ext, tris)
-            kept = tris[radius <= self.alpha_radius]
-        else:
-            kept = np.empty((0, 3), dtype=np.int64)
+            if len(tris):
+                _, radius = circumcenters(ext, tris)
+                kept = tris[radius <= self.alpha_radius]
         covered = np.zeros(len(ext), dtype=bool)
         covered[kept.ravel()] = True
-        parts = []
         bnd = np.empty((0, 2), dtype=np.int64)
         if len(kept):
             edges = np.concatenate([kept[:, [0, 1]], kept[:, [1, 2]], kept[:, [2, 0]]])
             lo = np.minimum(edges[:, 0], edges[:, 1])
             hi = np.maximum(edges[:, 0], edges[:, 1])
-            key = lo * len(ext) + hi
-            _, inv, cnt = np.unique(key, return_inverse=True, return_counts=True)
-            bnd = edges[cnt[inv] == 1]  # oriented: tissue on the left
-            parts.extend(_tissue_faces(ext, bnd))
-        lonely = ext[~covered]
+            _, inv, cnt = np.unique(lo * len(ext) + hi, return_inverse=True, return_counts=True)
+            bnd = edges[cnt[inv] == 1]
+        return ext[bnd], ext[~covered]
+
+    def alpha_shape(self, points: np.ndarray):
+        """The alpha shape as a shapely geometry (for figures; not used by the dynamics)."""
+        segments, lonely = self.alpha_edges(points)
+        parts = _tissue_faces(segments)
         if len(lonely):
             parts.append(shapely.multipoints(lonely))
-        segments = ext[bnd]
         if not parts:
-            return shapely.GeometryCollection(), segments
-        return (shapely.union_all(parts) if len(parts) > 1 else parts[0]), segments
+            return shapely.GeometryCollection()
+        return shapely.union_all(parts) if len(parts) > 1 else parts[0]
 
     def ghosts(self, points: np.ndarray) -> Ghosts:
-        """Ghost particles for the current positions (regenerated every step)."""
-        shape, segments = self._alpha(points)
-        if shape.is_empty:
-            return Ghosts(np.empty((0, 2)), np.empty(0, dtype=bool), shape)
-        grown = shapely.buffer(shape, self.r_offset, quad_segs=8)
-        rings = []
-        for poly in getattr(grown, "geoms", [grown]):
-            rings.append(poly.exterior)
-            rings.extend(poly.interiors)
-        samples = []
-        for ring in rings:
-            length = ring.length
-            k = max(3, int(np.ceil(length / self.ghost_spacing)))
-            d = np.arange(k) * (length / k)
-            samples.append(shapely.get_coordinates(shapely.line_interpolate_point(ring, d)))
-        g = np.concatenate(samples)
+        """Ghost particles for the current positions (regenerated every step).
+
+        Candidates, all at distance r_offset from the alpha shape: along each boundary edge,
+        spaced symmetrically about its midpoint; on the arc around each convex corner and
+        around each lone point, at angles on a fixed grid. Candidates nearer than r_offset to
+        the boundary (concave corners, narrow gaps) or inside the diametral circle of a
+        boundary edge are dropped. Every choice depends only on the shape itself, so the
+        ghosts move with the sheet under translations and mirror images."""
+        segments, lonely = self.alpha_edges(points)
+        r, h = self.r_offset, self.ghost_spacing
+        k_grid = 4 * max(1, int(np.ceil(2 * np.pi * r / h / 4)))  # angular grid, a multiple of 4
+        step = 2 * np.pi / k_grid
+        cand = [_edge_ghosts(segments, r, h), _corner_ghosts(segments, r, step)]
+        if len(lonely):
+            ang = np.arange(k_grid) * step
+            ring = r * np.column_stack([np.cos(ang), np.sin(ang)])
+            cand.append((lonely[:, None, :] + ring[None]).reshape(-1, 2))
+        g = np.concatenate(cand)
         g = g[(g[:, 1] >= 0.0) & (g[:, 1] < self.height)]
+        g = g[~_too_close(g, segments, lonely, r)]
         g = g[~_cuts_an_edge(g, segments)]
         front = g[:, 0] > self.x_min + self.wall_zone
-        return Ghosts(g, front, shape)
+        return Ghosts(g, front, segments)
+
+
+def _edge_ghosts(seg: np.ndarray, r: float, h: float) -> np.ndarray:
+    """Points at distance r outside each edge, ceil(L/h) of them at t = (k + 1/2)/m."""
+    if len(seg) == 0:
+        return np.empty((0, 2))
+    d = seg[:, 1] - seg[:, 0]
+    length = np.hypot(d[:, 0], d[:, 1])
+    m = np.maximum(1, np.ceil(length / h).astype(np.int64))
+    edge = np.repeat(np.arange(len(seg)), m)
+    first = np.repeat(np.cumsum(m) - m, m)
+    t = (np.arange(int(m.sum())) - first + 0.5) / m[edge]
+    normal = np.column_stack([d[:, 1], -d[:, 0]]) / length[:, None]  # right of p -> q: outside
+    return seg[edge, 0] + t[:, None] * d[edge] + r * normal[edge]
+
+
+def _corner_ghosts(seg: np.ndarray, r: float, step: float) -> np.ndarray:
+    """Points on the offset arc around each convex corner, at angles k*step.
+
+    At a boundary vertex each outgoing edge pairs with the first incident boundary edge met
+    clockwise from it; the exterior wedge between them carries an arc where it exceeds a
+    half turn."""
+    if len(seg) == 0:
+        return np.empty((0, 2))
+    keys = np.concatenate([seg[:, 0], seg[:, 1]])
+    _, vid = np.unique(keys, axis=0, return_inverse=True)
+    vid = vid.ravel()
+    e = len(seg)
+    start, end = vid[:e], vid[e:]
+    d = seg[:, 1] - seg[:, 0]
+    th_out = np.arctan2(d[:, 1], d[:, 0])  # direction of each edge leaving its start
+    th_back = np.arctan2(-d[:, 1], -d[:, 0])  # direction from an edge's end back to its start
+    # incident directions at each vertex: outgoing (edge leaves) and incoming (pointing back)
+    v = np.concatenate([start, end])
+    ang = np.concatenate([th_out, th_back])
+    is_out = np.concatenate([np.ones(e, bool), np.zeros(e, bool)])
+    order = np.lexsort((ang, v))
+    v, ang, is_out = v[order], ang[order], is_out[order]
+    pos = np.arange(len(v))
+    group_start = np.searchsorted(v, v, side="left")
+    group_size = np.bincount(v)[v]
+    prev = group_start + (pos - group_start - 1) % group_size  # next clockwise = previous ccw
+    sel = is_out & ~is_out[prev]
+    th_o, th_i = ang[sel], ang[prev[sel]]
+    psi = np.mod(th_o - th_i, 2 * np.pi)  # clockwise wedge from outgoing to incoming
+    arc = psi - np.pi
+    ok = arc > 1e-12
+    if not ok.any():
+        return np.empty((0, 2))
+    lo = th_i[ok] + 0.5 * np.pi  # the arc runs counter-clockwise from lo over `arc`
+    arc = arc[ok]
+    first = np.floor(lo / step) + 1  # grid angles strictly inside (lo, lo + arc)
+    count = np.maximum(0, np.ceil((lo + arc) / step) - first).astype(np.int64)
+    centre = np.concatenate([seg[:, 0], seg[:, 1]])[order][sel][ok]
+    idx = np.repeat(np.arange(len(lo)), count)
+    k = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
+    theta = (first[idx] + k) * step
+    return centre[idx] + r * np.column_stack([np.cos(theta), np.sin(theta)])
+
+
+def _too_close(g: np.ndarray, seg: np.ndarray, lonely: np.ndarray, r: float) -> np.ndarray:
+    """Candidates closer than r (less round-off) to a boundary edge or a lone point."""
+    out = np.zeros(len(g), dtype=bool)
+    if len(g) == 0:
+        return out
+    from scipy.spatial import cKDTree
+
+    tol = r * (1.0 - 1e-9)
+    tree = cKDTree(g)
+    if len(lonely):
+        near = tree.query_ball_point(lonely, tol)
+        hit = np.concatenate([np.asarray(n, dtype=np.int64) for n in near])
+        out[hit] = True
+    if len(seg):
+        mid = 0.5 * (seg[:, 0] + seg[:, 1])
+        half = 0.5 * np.hypot(*(seg[:, 1] - seg[:, 0]).T)
+        pairs = tree.sparse_distance_matrix(cKDTree(mid), tol + float(half.max()),
+                                            output_type="ndarray")
+        gi, ei = pairs["i"], pairs["j"]
+        p, d = seg[ei, 0], seg[ei, 1] - seg[ei, 0]
+        t = np.clip(np.einsum("ij,ij->i", g[gi] - p, d) / np.einsum("ij,ij->i", d, d), 0, 1)
+        dist = np.hypot(*(g[gi] - p - t[:, None] * d).T)
+        out[gi[dist < tol]] = True
+    return out
 
 
 def _cuts_an_edge(ghosts: np.ndarray, segments: np.ndarray) -> np.ndarray:
@@ -130,41 +216,32 @@ def _cuts_an_edge(ghosts: np.ndarray, segments: np.ndarray) -> np.ndarray:
     apart (it happens for edges longer than 2 r_offset); dropping it keeps every boundary edge
     of the alpha shape a Voronoi contact, so the sheet stays connected wherever its alpha shape
     is."""
-    if len(ghosts) == 0 or len(segments) == 0:
-        return np.zeros(len(ghosts), dtype=bool)
-    mid = 0.5 * (segments[:, 0] + segments[:, 1])
-    half = 0.5 * np.hypot(*(segments[:, 1] - segments[:, 0]).T)
     out = np.zeros(len(ghosts), dtype=bool)
-    long = half > 0.0
+    if len(ghosts) == 0 or len(segments) == 0:
+        return out
     from scipy.spatial import cKDTree
 
-    tree = cKDTree(ghosts)
-    rmax = float(half.max())
-    # candidate (edge, ghost) pairs within the largest half-length, then the exact test
-    for e, near in enumerate(tree.query_ball_point(mid, rmax)):
-        if not near or not long[e]:
-            continue
-        near = np.asarray(near)
-        d = np.hypot(*(ghosts[near] - mid[e]).T)
-        out[near[d < half[e]]] = True
+    mid = 0.5 * (segments[:, 0] + segments[:, 1])
+    half = 0.5 * np.hypot(*(segments[:, 1] - segments[:, 0]).T)
+    pairs = cKDTree(ghosts).sparse_distance_matrix(cKDTree(mid), float(half.max()),
+                                                   output_type="ndarray")
+    inside = pairs["v"] < half[pairs["j"]]
+    out[pairs["i"][inside]] = True
     return out
 
 
-def _tissue_faces(points: np.ndarray, oriented_edges: np.ndarray) -> list:
-    """Faces of the boundary-edge graph that are tissue (not holes).
+def _tissue_faces(segments: np.ndarray) -> list:
+    """Polygons of the alpha shape from its oriented boundary edges (holes kept as holes).
 
     A tissue face's counter-clockwise exterior runs along the edges in their own orientation
     (tissue on the left); a hole's runs against it."""
-    lines = shapely.linestrings(points[oriented_edges])
-    faces = shapely.get_parts(shapely.polygonize(lines))
-    if len(faces) == 0:
+    if len(segments) == 0:
         return []
-    vertex = {tuple(points[i]): int(i) for i in np.unique(oriented_edges)}
-    directed = set(map(tuple, oriented_edges.tolist()))
+    faces = shapely.get_parts(shapely.polygonize(shapely.linestrings(segments)))
+    directed = {(tuple(a), tuple(b)) for a, b in segments.tolist()}
     keep = []
     for face in shapely.orient_polygons(faces, exterior_cw=False):
         c = np.asarray(face.exterior.coords)
-        a, b = vertex.get(tuple(c[0])), vertex.get(tuple(c[1]))
-        if (a, b) in directed:
+        if (tuple(c[0]), tuple(c[1])) in directed:
             keep.append(face)
     return keep

@@ -73,6 +73,7 @@ class Simulation:
                 self.tissue.add_column(name, shape, dtype, default)
         self.pm.hook.cellsheet_setup(sim=self, tissue=self.tissue)
         self._finished = False
+        self.substeps_taken = 0  # adaptive halvings so far
         self.stop_requested: str | None = None  # set by a signal handler; honoured between steps
 
     # -- construction -------------------------------------------------------------------
@@ -166,7 +167,23 @@ class Simulation:
     # -- the step ---------------------------------------------------------------------------
     def step(self) -> None:
         """Advance one time step through every phase."""
-        tissue, hook, dt = self.tissue, self.pm.hook, self.dt
+        clock = _time.perf_counter
+        self._substep(self.dt, 0)
+        self.step_index += 1
+        t3 = clock()
+        if self.dividing:
+            self._divide()
+        t4 = clock()
+        self.profile["division"] += t4 - t3
+        self._observe()
+        self.profile["observe"] += clock() - t4
+
+    def _substep(self, dt: float, depth: int) -> None:
+        """geometry -> drifts -> integrate -> advance -> constrain -> wrap -> guard.
+
+        With ``run.adaptive`` a step that trips the guard is undone and redone as two steps of
+        half the size (at most ``run.max_halvings`` times)."""
+        tissue, hook = self.tissue, self.pm.hook
         clock = _time.perf_counter
         t0 = clock()
         geo = self.geometry
@@ -182,23 +199,29 @@ class Simulation:
         t2 = clock()
         self.profile["drifts"] += t2 - t1
 
+        adaptive = self.scene.run.adaptive and depth < self.scene.run.max_halvings
+        saved = tissue.snapshot() if adaptive else None
         before = tissue.position.copy()
         hook.cellsheet_integrate(sim=self, tissue=tissue, dv=dv, dm=dm, dt=dt)
         hook.cellsheet_advance(sim=self, tissue=tissue, dt=dt)
         hook.cellsheet_constrain(sim=self, tissue=tissue)
         self.boundary.wrap(tissue.position)
         tissue.touch()
-        self.step_index += 1
-        self._guard(before, geo)
-        t3 = clock()
-        self.profile["integrate"] += t3 - t2
-
-        if self.dividing:
-            self._divide()
-        t4 = clock()
-        self.profile["division"] += t4 - t3
-        self._observe()
-        self.profile["observe"] += clock() - t4
+        try:
+            self._guard(before, geo, dt)
+        except NumericalInstabilityError:
+            if not adaptive:
+                raise
+            for name, col in saved.items():
+                tissue[name] = col
+            tissue.touch()
+            self._geometry, self._geometry_version = geo, tissue.version
+            self.profile["integrate"] += clock() - t2
+            self.substeps_taken += 1
+            self._substep(0.5 * dt, depth + 1)
+            self._substep(0.5 * dt, depth + 1)
+            return
+        self.profile["integrate"] += clock() - t2
 
     def _summed(self, hookname: str, n: int, geo: Geometry) -> np.ndarray:
         total = np.zeros((n, 2))
@@ -216,7 +239,7 @@ class Simulation:
                 self.profile["rule:" + impl.plugin_name] += _time.perf_counter() - t
         return total
 
-    def _guard(self, before: np.ndarray, geo: Geometry) -> None:
+    def _guard(self, before: np.ndarray, geo: Geometry, dt: float) -> None:
         """Fail clearly (step, cell, cause) on non-finite state or a jump larger than a
         fraction of the smallest cell's radius."""
         t = self.tissue
@@ -224,8 +247,8 @@ class Simulation:
             bad = ~np.isfinite(t[col]).all(axis=1)
             if bad.any():
                 k = int(np.flatnonzero(bad)[0])
-                raise NumericalInstabilityError(f"{col} became non-finite", step=self.step_index,
-                                                cell=int(t.ids[k]))
+                raise NumericalInstabilityError(f"{col} became non-finite",
+                                                step=self.step_index + 1, cell=int(t.ids[k]))
         d = t.position - before
         d[:, 1] -= self.boundary.height * np.round(d[:, 1] / self.boundary.height)
         jump = np.hypot(d[:, 0], d[:, 1])
@@ -235,9 +258,9 @@ class Simulation:
             limit = self.scene.run.max_step_fraction * radius
             if jump[k] > limit:
                 raise NumericalInstabilityError(
-                    f"moved {jump[k]:.3g} µm in one step, more than {limit:.3g} µm "
-                    f"(run.max_step_fraction x smallest cell radius); reduce run.dt or stiffen "
-                    f"less", step=self.step_index, cell=int(t.ids[k]))
+                    f"moved {jump[k]:.3g} µm in a step of {dt:.3g} hr, more than {limit:.3g} µm "
+                    f"(run.max_step_fraction x smallest cell radius); reduce run.dt or set "
+                    f"run.adaptive = true", step=self.step_index + 1, cell=int(t.ids[k]))
 
     def _divide(self) -> None:
         """Gates (cheap ones first, stopping when none pass), placement, bookkeeping."""

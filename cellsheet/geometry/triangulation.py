@@ -20,18 +20,38 @@ from scipy.spatial import Delaunay as _QhullDelaunay
 def delaunay(points: np.ndarray, backend: str = "auto") -> np.ndarray:
     """Counter-clockwise Delaunay triangles (M, 3) of ``points`` (K, 2)."""
     points = np.ascontiguousarray(points, dtype=np.float64)
-    if len(points) < 3:
-        return np.empty((0, 3), dtype=np.int64)
+    empty = np.empty((0, 3), dtype=np.int64)
+    if len(points) < 3 or _collinear(points):
+        return empty  # no triangle exists; callers treat every point as isolated
     if backend in ("auto", "triangle") and _triangle is not None:
-        tris = _triangle.triangulate({"vertices": points}, "Qz")["triangles"].astype(np.int64)
+        out = _triangle.triangulate({"vertices": points}, "Qz")
+        if "triangles" not in out:
+            return empty
+        tris = out["triangles"].astype(np.int64)
     else:
-        tris = _QhullDelaunay(points, qhull_options="Qbb Qc Qz Q12").simplices.astype(np.int64)
+        from scipy.spatial import QhullError
+
+        try:
+            tris = _QhullDelaunay(points, qhull_options="Qbb Qc Qz Q12").simplices
+        except QhullError:
+            return empty
+        tris = tris.astype(np.int64)
     a, b, c = points[tris[:, 0]], points[tris[:, 1]], points[tris[:, 2]]
     cross = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
     flip = cross < 0
     if flip.any():
         tris[flip] = tris[flip][:, [0, 2, 1]]
     return tris
+
+
+def _collinear(points: np.ndarray) -> bool:
+    """All points on one line (or one point), to relative round-off."""
+    c = points - points.mean(axis=0)
+    scale = float(np.abs(c).max())
+    if scale == 0.0:
+        return True
+    sv = np.linalg.svd(c / scale, compute_uv=False)
+    return bool(sv[-1] <= 1e-12 * sv[0])
 
 
 def circumcenters(points: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -19,6 +19,10 @@ class RunConfig:
         0.5, min=0.0, strict_min=True,
         doc="largest displacement per step allowed, as a fraction of the smallest cell's "
             "radius √(A/π); beyond it the run stops with a numerical-instability error")
+    adaptive: bool = param(False, doc="instead of stopping, redo a step that moves a cell too "
+                                      "far as two half steps (recursively)")
+    max_halvings: int = param(6, min=0, max=30,
+                              doc="adaptive: how many times a step may be halved")
 
 
 @attrs.frozen
