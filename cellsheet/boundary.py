@@ -120,7 +120,7 @@ class Boundary:
         g = np.concatenate(cand)
         g = g[(g[:, 1] >= 0.0) & (g[:, 1] < self.height)]
         g = g[~_too_close(g, segments, lonely, r)]
-        g = g[~_cuts_an_edge(g, segments)]
+        g = _clear_edges(g, segments)
         front = g[:, 0] > self.x_min + self.wall_zone
         return Ghosts(g, front, segments)
 
@@ -174,8 +174,11 @@ def _corner_ghosts(seg: np.ndarray, r: float, step: float) -> np.ndarray:
         return np.empty((0, 2))
     lo = th_i[ok] + 0.5 * np.pi  # the arc runs counter-clockwise from lo over `arc`
     arc = arc[ok]
-    first = np.floor(lo / step) + 1  # grid angles strictly inside (lo, lo + arc)
-    count = np.maximum(0, np.ceil((lo + arc) / step) - first).astype(np.int64)
+    # grid angles strictly inside (lo, lo + arc), with a margin so that an arc ending exactly on
+    # a grid angle leaves it out on both sides of a mirror, whatever the round-off
+    eps = 1e-9
+    first = np.floor((lo + eps) / step) + 1
+    count = np.maximum(0, np.ceil((lo + arc - eps) / step) - first).astype(np.int64)
     centre = np.concatenate([seg[:, 0], seg[:, 1]])[order][sel][ok]
     idx = np.repeat(np.arange(len(lo)), count)
     k = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
@@ -209,25 +212,48 @@ def _too_close(g: np.ndarray, seg: np.ndarray, lonely: np.ndarray, r: float) -> 
     return out
 
 
-def _cuts_an_edge(ghosts: np.ndarray, segments: np.ndarray) -> np.ndarray:
-    """Ghosts inside the diametral circle of a boundary edge (p, q), i.e. (g-p)·(g-q) < 0.
+def _clear_edges(ghosts: np.ndarray, segments: np.ndarray, rounds: int = 4) -> np.ndarray:
+    """Move every ghost out of the diametral circles of the boundary edges.
 
-    Such a ghost could replace the Delaunay edge p-q and so cut two neighbouring boundary cells
-    apart (it happens for edges longer than 2 r_offset); dropping it keeps every boundary edge
-    of the alpha shape a Voronoi contact, so the sheet stays connected wherever its alpha shape
-    is."""
-    out = np.zeros(len(ghosts), dtype=bool)
+    A ghost inside the circle on edge (p, q), i.e. with (g-p)·(g-q) < 0, could replace the
+    Delaunay edge p-q and cut two neighbouring boundary cells apart (this happens for edges
+    longer than 2 r_offset). Such a ghost is pushed radially out of that circle, so the cells
+    stay in contact *and* stay closed; a ghost still inside some circle after a few rounds is
+    dropped."""
     if len(ghosts) == 0 or len(segments) == 0:
-        return out
+        return ghosts
     from scipy.spatial import cKDTree
 
+    g = ghosts.copy()
     mid = 0.5 * (segments[:, 0] + segments[:, 1])
     half = 0.5 * np.hypot(*(segments[:, 1] - segments[:, 0]).T)
-    pairs = cKDTree(ghosts).sparse_distance_matrix(cKDTree(mid), float(half.max()),
-                                                   output_type="ndarray")
-    inside = pairs["v"] < half[pairs["j"]]
-    out[pairs["i"][inside]] = True
-    return out
+    reach = 1.0 + 1e-6  # just outside the circle, off the degenerate cocircular position
+    mid_tree = cKDTree(mid)
+    inside = np.zeros(len(g), dtype=bool)
+    for _ in range(rounds + 1):
+        pairs = cKDTree(g).sparse_distance_matrix(mid_tree, float(half.max()),
+                                                  output_type="ndarray")
+        depth = half[pairs["j"]] - pairs["v"]
+        hit = depth > 0
+        gi, ej, depth = pairs["i"][hit], pairs["j"][hit], depth[hit]
+        inside[:] = False
+        inside[gi] = True
+        if not len(gi):
+            return g
+        order = np.lexsort((-depth, gi))  # the deepest violation of each ghost first
+        first = np.ones(len(order), dtype=bool)
+        first[1:] = gi[order][1:] != gi[order][:-1]
+        gi, ej = gi[order][first], ej[order][first]
+        out = g[gi] - mid[ej]
+        norm = np.hypot(out[:, 0], out[:, 1])
+        # a ghost exactly at a midpoint is pushed along the edge's outward normal
+        d = segments[ej, 1] - segments[ej, 0]
+        normal = np.column_stack([d[:, 1], -d[:, 0]])
+        normal /= np.hypot(normal[:, 0], normal[:, 1])[:, None]
+        direction = np.where(norm[:, None] > 1e-12, out / np.maximum(norm, 1e-300)[:, None],
+                             normal)
+        g[gi] = mid[ej] + direction * (half[ej] * reach)[:, None]
+    return g[~inside]
 
 
 def _tissue_faces(segments: np.ndarray) -> list:

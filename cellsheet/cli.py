@@ -105,6 +105,7 @@ def _run(args) -> int:
 
     previous = {sig: signal.signal(sig, request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     progress = not args.quiet and sys.stderr.isatty()
+    first_step = sim.step_index
     start = time.perf_counter()
     try:
         with sim:
@@ -126,8 +127,8 @@ def _run(args) -> int:
 
         png = simulation_png(sim, Path(out).with_suffix(".png"))
     if not args.quiet:
-        steps = sim.step_index
-        print(f"{steps} steps, t = {sim.time:.2f} hr, {len(sim.tissue)} cells, "
+        steps = sim.step_index - first_step
+        print(f"{steps} steps to t = {sim.time:.2f} hr, {len(sim.tissue)} cells, "
               f"{wall:.1f} s ({wall / max(steps, 1) * 1e3:.2f} ms/step)")
         if writer is not None:
             print(f"frames: {writer.path}")

@@ -8,7 +8,8 @@ import numpy as np
 
 
 def tessellation_png(polygons, values, path, *, height: float, title: str = "",
-                     label: str = "area (µm²)", cmap: str = "viridis", vmax=None) -> Path:
+                     label: str = "area (µm²)", cmap: str = "viridis", vmax=None,
+                     x_min: float = 0.0) -> Path:
     """Draw cell polygons coloured by ``values``; cells crossing the seam are drawn at both
     ends of the strip so the picture is periodic."""
     import matplotlib
@@ -29,7 +30,7 @@ def tessellation_png(polygons, values, path, *, height: float, title: str = "",
             polys.append(poly - (0.0, height))
             vals.append(v)
     xs = np.concatenate([p[:, 0] for p in polys]) if polys else np.array([0.0, 1.0])
-    width = float(xs.max() - min(xs.min(), 0.0))
+    width = float(xs.max() - min(xs.min(), x_min))
     fig_w = 10.0
     fig_h = max(3.0, min(12.0, fig_w * height / max(width, 1e-9))) + 0.6
     fig, ax = plt.subplots(figsize=(fig_w, fig_h), dpi=110)
@@ -38,12 +39,12 @@ def tessellation_png(polygons, values, path, *, height: float, title: str = "",
     if vmax is not None:
         pc.set_clim(0, vmax)
     ax.add_collection(pc)
-    ax.set_xlim(min(xs.min(), 0.0) - 1.0, xs.max() + 1.0)
+    ax.set_xlim(min(xs.min(), x_min) - 1.0, xs.max() + 1.0)
     ax.set_ylim(0.0, height)
     ax.set_aspect("equal")
     ax.set_xlabel("x (µm)")
     ax.set_ylabel("y (µm)")
-    ax.axvline(0.0, color="0.3", lw=1.0)
+    ax.axvline(x_min, color="0.3", lw=1.0)  # the wall
     if title:
         ax.set_title(title)
     fig.colorbar(pc, ax=ax, label=label, shrink=0.8)
@@ -59,5 +60,5 @@ def simulation_png(sim, path) -> Path:
     geo = sim.geometry
     poly = geo.polygons
     return tessellation_png([poly[k] for k in range(len(sim.tissue))], geo.areas, path,
-                            height=sim.boundary.height,
+                            height=sim.boundary.height, x_min=sim.boundary.x_min,
                             title=f"t = {sim.time:.1f} hr, {len(sim.tissue)} cells")

@@ -13,8 +13,8 @@ import numpy as np
 from .boundary import Boundary
 from .errors import InitialConditionError, Interrupted, NumericalInstabilityError, PluginError
 from .geometry import PRODUCTS, Geometry
-from .hooks.manager import (available_rules, check_contracts, make_manager, providers,
-                            register, rule_version)
+from .hooks.manager import (available_rules, check_contracts, check_pending, make_manager,
+                            providers, register, rule_version)
 from .initial import hexagonal_sheet, read_positions
 from .scene import Scene
 from .tissue import Tissue
@@ -55,7 +55,9 @@ class Simulation:
         self.pm = make_manager()
         self.rules: dict[str, object] = {}
         registry = available_rules() if registry is None else registry
-        for cfg in scene.active_rules():
+        # Registered in name order, so the order in which a scene lists its rules cannot change
+        # which rule draws from the random stream first.
+        for cfg in sorted(scene.active_rules(), key=lambda c: c.name):
             cls = registry.get(cfg.name)
             if cls is None:
                 raise PluginError(f"rule '{cfg.name}' is not installed")
@@ -68,6 +70,7 @@ class Simulation:
             raise PluginError("division is enabled but no division gate is: enable at least "
                               "'division_timer'")
         check_contracts(self.pm, self.dividing)
+        check_pending(self.pm)
         for rule in self.rules.values():
             for name, (shape, dtype, default) in getattr(rule, "columns", {}).items():
                 self.tissue.add_column(name, shape, dtype, default)
@@ -82,7 +85,11 @@ class Simulation:
         if ini.kind == "hexagonal":
             pts, height = hexagonal_sheet(ini.columns, ini.rows, ini.mean_area,
                                           dom.x_min + ini.x_start, ini.jitter, rng)
-            height = dom.height or height
+            if dom.height and abs(dom.height - height) > 1e-9 * height:
+                raise InitialConditionError(
+                    f"domain.height = {dom.height:g} does not fit the hexagonal sheet, whose "
+                    f"{ini.rows} rows make the strip {height:g} µm high; leave domain.height at "
+                    f"0 or change initial.rows", key="domain.height")
         else:
             if not ini.file:
                 raise InitialConditionError("kind = 'file' needs initial.file", key="initial.file")
@@ -127,11 +134,12 @@ class Simulation:
         self._add(rule)
         for cname, (shape, dtype, default) in getattr(rule, "columns", {}).items():
             self.tissue.add_column(cname, shape, dtype, default)
-        impls = getattr(self.pm.hook, "cellsheet_setup").get_hookimpls()
+        impls = self._impls("cellsheet_setup")
         self._call([i for i in impls if self.pm.get_plugin(i.plugin_name) is rule],
                    sim=self, tissue=self.tissue)
         self.dividing = self.dividing or bool(providers(self.pm, "cellsheet_division_gate"))
         check_contracts(self.pm, self.dividing)
+        check_pending(self.pm)
 
     # -- state ----------------------------------------------------------------------------
     @property
@@ -162,7 +170,9 @@ class Simulation:
         return [impl.function(*[kwargs[a] for a in impl.argnames]) for impl in impls]
 
     def _impls(self, hook: str):
-        return getattr(self.pm.hook, hook).get_hookimpls()
+        """Implementations in the order pluggy itself calls them (tryfirst first, trylast last;
+        get_hookimpls() lists them the other way round)."""
+        return list(reversed(getattr(self.pm.hook, hook).get_hookimpls()))
 
     # -- the step ---------------------------------------------------------------------------
     def step(self) -> None:
@@ -266,12 +276,13 @@ class Simulation:
         """Gates (cheap ones first, stopping when none pass), placement, bookkeeping."""
         tissue = self.tissue
         impls = self._impls("cellsheet_division_gate")
-        impls.sort(key=lambda i: bool(getattr(self.pm.get_plugin(i.plugin_name), "needs", ())))
+        impls.sort(key=lambda i: bool(getattr(self.pm.get_plugin(i.plugin_name), "needs", ()))
+                   or "geometry" in i.argnames)
         mask = np.ones(len(tissue), dtype=bool)
         geo = None
         for impl in impls:
             plugin = self.pm.get_plugin(impl.plugin_name)
-            if getattr(plugin, "needs", ()) and geo is None:
+            if (getattr(plugin, "needs", ()) or "geometry" in impl.argnames) and geo is None:
                 geo = self.geometry
             allowed = impl.function(*[{"sim": self, "tissue": tissue, "geometry": geo}[a]
                                       for a in impl.argnames])
@@ -378,9 +389,10 @@ class Simulation:
 
     def load_state(self, state: dict) -> None:
         snap = state["tissue"]
+        old = self.tissue
         tissue = Tissue(snap["position"])
         for name, col in snap.items():
-            tissue.add_column(name, col.shape[1:], col.dtype, 0)
+            tissue.add_column(name, col.shape[1:], col.dtype, old._defaults.get(name, 0))
             tissue[name] = col
         tissue._next_id = int(state["next_id"])
         self.tissue = tissue

@@ -1,6 +1,7 @@
 """The tissue: struct of arrays, one row per live cell, stable ids.
 
-Rows move (swap-and-pop on removal, appends on division); ids never change. A ``Cell`` is a
+Rows move (removal compacts the rows that remain, keeping their order; division appends);
+ids never change. A ``Cell`` is a
 flyweight ``(tissue, id)`` that looks its row up on each access, for scripts, events and tests.
 Hooks never loop over cells: they read and return whole arrays.
 """
@@ -129,7 +130,7 @@ class Tissue:
         return rows
 
     def remove(self, rows: np.ndarray) -> None:
-        """Remove cells by row with swap-and-pop semantics (ids of the others are kept)."""
+        """Remove cells by row; the others keep their ids and their relative order."""
         keep = np.ones(self._n, dtype=bool)
         keep[np.asarray(rows, dtype=np.int64)] = False
         m = int(keep.sum())

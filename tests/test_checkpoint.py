@@ -78,8 +78,8 @@ def test_resume_from_an_older_checkpoint_drops_later_frames(tmp_path):
     scene = cellsheet.load_scene(SCENE, SMALL + ["run.steps=70"])
     writer = FrameWriter(cut, scene.output.every)
     sim = cellsheet.Simulation(scene, observers=[writer, Checkpointer(writer, 25)])
-    with sim:
-        sim.run()  # frames to step 70, checkpoint at 50
+    sim.run()  # frames to step 70, checkpoint at 50; then "crash": no finish, no final checkpoint
+    writer.file.close()
     with h5py.File(cut, "r") as f:
         assert list(f["frames/step"][:]) == [0, 10, 20, 30, 40, 50, 60, 70]
     sim, _ = resume(cut, steps=120)
@@ -87,6 +87,17 @@ def test_resume_from_an_older_checkpoint_drops_later_frames(tmp_path):
     with sim:
         sim.run(120 - sim.step_index)
     assert_same_file(full, cut)
+
+
+def test_a_finished_run_can_be_extended(tmp_path):
+    full, short = tmp_path / "full.h5", tmp_path / "short.h5"
+    run_to(full, 120)
+    run_to(short, 70)
+    sim, _ = resume(short, steps=120)
+    assert sim.step_index == 70
+    with sim:
+        sim.run(120 - sim.step_index)
+    assert_same_file(full, short)
 
 
 def test_resume_needs_a_checkpoint(tmp_path):

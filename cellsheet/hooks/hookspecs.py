@@ -5,12 +5,14 @@ The scheduler fixes the order *between* phases:
     geometry -> velocity/motility drifts -> integrate -> advance -> constrain -> wrap
              -> division (gates, placement, divided) -> observe
 
-*Inside* a phase results combine so that registration order cannot matter: drift
-contributions are summed, division gates are AND-ed; ``cellsheet_integrate`` and
+*Inside* a phase results combine so that the order of implementations cannot change them:
+drift contributions are summed, division gates are AND-ed; ``cellsheet_integrate`` and
 ``cellsheet_division_place`` are ``firstresult`` hooks with exactly one provider (checked when
 the simulation is configured). Implementations take whole arrays and return whole arrays;
 no hook is called per cell. Implementations must not give their arguments defaults (pluggy
-ignores them); they may accept any subset of the arguments below.
+ignores them); they may accept any subset of the arguments below. Rules that draw random
+numbers in the same phase draw in a fixed order (the scene's rules are registered by name), so
+a scene's results do not depend on the order it lists its rules in.
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ def cellsheet_motility_drift(sim, tissue, geometry):
 @hookspec(firstresult=True)
 def cellsheet_integrate(sim, tissue, dv, dm, dt):
     """Advance position, velocity and motility by one step from the summed drifts.
-    Exactly one provider. Returns True."""
+    Exactly one provider; return any non-None value (pluggy stops at the first)."""
 
 
 @hookspec

@@ -14,15 +14,21 @@ ENTRY_POINT_GROUP = "cellsheet.rules"
 SINGLE_PROVIDER = ("cellsheet_integrate", "cellsheet_division_place")
 
 
+BROKEN: dict[str, str] = {}  # rule name -> why its entry point failed to load
+
+
 def available_rules() -> dict[str, type]:
-    """Every rule class installed under the ``cellsheet.rules`` entry-point group."""
+    """Every rule class installed under the ``cellsheet.rules`` entry-point group.
+
+    A rule whose module fails to import is left out (and listed in ``BROKEN``) so that one
+    broken third-party package does not stop every scene; naming it in a scene is an error
+    that quotes the import failure."""
     found = {}
     for ep in metadata.entry_points(group=ENTRY_POINT_GROUP):
         try:
-            cls = ep.load()
-        except Exception as exc:  # a broken third-party plugin must not hide the others
-            raise PluginError(f"rule '{ep.name}' ({ep.value}) failed to load: {exc}") from None
-        found[ep.name] = cls
+            found[ep.name] = ep.load()
+        except Exception as exc:
+            BROKEN[ep.name] = f"{ep.value} failed to load: {type(exc).__name__}: {exc}"
     return found
 
 
@@ -45,6 +51,14 @@ def make_manager() -> pluggy.PluginManager:
     pm = pluggy.PluginManager(hookspecs.PROJECT)
     pm.add_hookspecs(hookspecs)
     return pm
+
+
+def check_pending(pm: pluggy.PluginManager) -> None:
+    """A method named like a hook (``cellsheet_...``) that matches no hook is a typo."""
+    try:
+        pm.check_pending()
+    except pluggy.PluginValidationError as exc:
+        raise PluginError(f"{exc} (known hooks: see `cellsheet plugins`)") from None
 
 
 def register(pm: pluggy.PluginManager, rule, name: str | None = None) -> None:

@@ -12,7 +12,8 @@ class Rule:
     ``Params``    an attrs class of its parameters (see ``cellsheet.scene.param``), or None.
     ``needs``     geometry products it reads (see ``cellsheet.geometry.PRODUCTS``).
     ``columns``   tissue columns it adds: name -> (shape, dtype, default).
-    ``every``     for observers: the cadence in steps (None = not an observer).
+    ``every``     for observers: the cadence in steps (None or 0 = every step; the first and
+                  the last state are always observed).
     """
 
     name: ClassVar[str] = ""

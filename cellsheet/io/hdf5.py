@@ -166,6 +166,8 @@ class FrameWriter(Rule):
     @hookimpl
     def cellsheet_finish(self, sim):
         if self.file is not None:
+            if self.checkpointer is not None:  # a finished run can be extended with --resume
+                self.checkpointer.write(sim)
             self.file.flush()
             self.file.close()
             self.file = None

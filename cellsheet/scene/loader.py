@@ -154,9 +154,14 @@ def scene_from_dict(data: dict, *, registry: dict | None = None, source: str = "
     def locate(key: str):
         return None if key in locator.from_cli else locator(key)
 
+    def from_cli(key: str) -> bool:
+        return any(k == key or k.startswith(key + ".") for k in locator.from_cli)
+
     def err(msg, key):
         where = None if key in locator.from_cli else locator.where(key)
-        src = where[0] if where else (source if key not in locator.from_cli else "--set")
+        if where is None and from_cli(key):
+            return SceneError(msg, key=key, source="--set")
+        src = where[0] if where else source
         return SceneError(msg, key=key, line=where[1] if where else None, source=src or None)
 
     for key in data:
@@ -178,6 +183,10 @@ def scene_from_dict(data: dict, *, registry: dict | None = None, source: str = "
     rules = {}
     for name, table in rules_table.items():
         key = f"rules.{name}"
+        from ..hooks.manager import BROKEN
+
+        if name not in registry and name in BROKEN:
+            raise err(f"rule '{name}' is installed but {BROKEN[name]}", key)
         if name not in registry:
             raise err("unknown rule" + suggest(name, registry) +
                       f"; installed rules: {', '.join(sorted(registry))}", key)

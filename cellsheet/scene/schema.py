@@ -34,7 +34,8 @@ class InitialConfig:
     mean_area: float = param(7.1, unit="µm²", min=0.0, strict_min=True,
                              doc="hexagonal: lattice cell area",
                              source="paper: ⟨Ā⟩ at t = 0 ≈ 7.1 µm²")
-    x_start: float = param(2.0, unit="µm", doc="hexagonal: x of the first column")
+    x_start: float = param(2.0, unit="µm", doc="hexagonal: x of the first column, measured "
+                                               "from the wall (domain.x_min)")
     jitter: float = param(0.05, min=0.0, doc="hexagonal: Gaussian jitter, in lattice spacings")
     file: str = param("", doc="file: path to .csv (x, y per line) or .npy (N, 2), relative "
                                "to the scene file")
@@ -43,7 +44,9 @@ class InitialConfig:
 @attrs.frozen
 class DomainConfig:
     height: float = param(0.0, unit="µm", min=0.0,
-                          doc="strip height L_y (periodic in y); 0 = from the initial sheet")
+                          doc="strip height L_y (periodic in y); 0 = from the initial sheet. "
+                              "Required for kind = 'file'; must stay 0 for 'hexagonal', whose "
+                              "rows fix it")
     x_min: float = param(0.0, unit="µm", doc="position of the wall")
 
 
