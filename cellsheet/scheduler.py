@@ -150,7 +150,8 @@ class Simulation:
     def geometry(self) -> Geometry:
         """The Voronoi geometry of the current state (built on first use, then cached)."""
         if self._geometry is None or self._geometry_version != self.tissue.version:
-            self._geometry = Geometry(self.tissue.position.copy(), self.boundary)
+            self._geometry = Geometry(self.tissue.position.copy(), self.boundary,
+                                      ids=self.tissue.ids.copy(), step=self.step_index)
             self._geometry_version = self.tissue.version
         return self._geometry
 

@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from ..boundary import Boundary, Ghosts
+from ..errors import NumericalInstabilityError
 from .triangulation import circumcenters, delaunay
 
 PRODUCTS = ("areas", "neighbours", "coordination", "centroids", "vertices", "front_ghosts",
@@ -40,10 +41,13 @@ DEGENERATE_EDGE = 1e-9
 class Geometry:
     """Lazy Voronoi geometry of ``positions`` (N, 2) inside ``boundary``."""
 
-    def __init__(self, positions: np.ndarray, boundary: "Boundary"):
+    def __init__(self, positions: np.ndarray, boundary: "Boundary", *, ids=None,
+                 step: int | None = None):
         self.positions = np.asarray(positions, dtype=np.float64)
         self.boundary = boundary
         self.n = len(self.positions)
+        self.ids = np.arange(self.n) if ids is None else np.asarray(ids)  # for error messages
+        self.step = step
         self.computed: list[str] = []  # which products were built, in order (for tests/profiles)
 
     def _mark(self, name: str) -> None:
@@ -67,8 +71,24 @@ class Geometry:
         owner = np.where(src < n, src, -1)  # real cell index, or -1 for ghosts
         ghost_index = np.where(src >= n, src - n, -1)
         tris = delaunay(ext, b.backend)
+        present = np.zeros(len(ext), dtype=bool)
+        present[tris.ravel()] = True
+        if n and not present[:n].all():
+            self._lost(np.flatnonzero(~present[:n]))
         cc, _ = circumcenters(ext, tris)
         return ext, owner, ghost_index, tris, cc
+
+    def _lost(self, rows: np.ndarray) -> None:
+        """A cell in no Delaunay triangle has no Voronoi region: it coincides with another
+        point (or the whole set is degenerate). Fail clearly instead of giving it area 0."""
+        k = int(rows[0])
+        d = np.hypot(*(self.positions - self.positions[k]).T)
+        d[k] = np.inf
+        other = int(np.argmin(d)) if self.n > 1 else None
+        cause = (f"it coincides with cell {int(self.ids[other])} (distance {d[other]:.3g} µm)"
+                 if other is not None else "the tessellation is degenerate")
+        raise NumericalInstabilityError(f"cell has no Voronoi region: {cause}", step=self.step,
+                                        cell=int(self.ids[k]))
 
     @cached_property
     def _corners(self):
@@ -134,6 +154,12 @@ class Geometry:
         # Every interior edge is in both lists exactly once; keep those (hull edges of the
         # extended set never touch an original cell when the margin is adequate).
         both = np.intersect1d(kl, kr, assume_unique=True)
+        if len(both) < len(kl):  # an edge with a triangle on one side only: an open cell
+            lone = np.setdiff1d(kl, both, assume_unique=True)[0] // k
+            raise NumericalInstabilityError(
+                "cell is on the hull of the tessellation (its Voronoi region is open): the "
+                "ghosts do not enclose it; check boundary.r_offset and ghost_spacing",
+                step=self.step, cell=int(self.ids[lone]))
         il = ol[np.searchsorted(kl, both)]
         ir = orr[np.searchsorted(kr, both)]
         src = both // k
@@ -201,9 +227,19 @@ class Geometry:
         rel = cc[t] - ext[p]
         ang = np.arctan2(rel[:, 1], rel[:, 0])
         order = np.lexsort((ang, p))
-        count = np.bincount(p, minlength=self.n)
+        verts, cell = cc[t[order]], p[order]
+        # cocircular points repeat a Voronoi vertex (to round-off): keep one of each run
+        nxt = np.roll(np.arange(len(cell)), -1)
+        start = np.r_[True, cell[1:] != cell[:-1]]
+        first_of = np.maximum.accumulate(np.where(start, np.arange(len(cell)), 0))
+        last = np.r_[cell[1:] != cell[:-1], True]
+        nxt = np.where(last, first_of, nxt)
+        dup = np.hypot(*(verts - verts[nxt]).T) <= DEGENERATE_EDGE
+        dup &= ~start  # each cell keeps its first vertex
+        verts, cell = verts[~dup], cell[~dup]
+        count = np.bincount(cell, minlength=self.n)
         offset = np.concatenate([[0], np.cumsum(count)[:-1]])
-        return Polygons(vertices=cc[t[order]], offset=offset, count=count)
+        return Polygons(vertices=verts, offset=offset, count=count)
 
 
 @attrs.frozen
