@@ -33,6 +33,13 @@ from .triangulation import circumcenters, delaunay
 PRODUCTS = ("areas", "neighbours", "coordination", "centroids", "vertices", "front_ghosts",
             "polygons", "ghosts")
 
+def sum_per_cell(rows: np.ndarray, vectors: np.ndarray, n: int) -> np.ndarray:
+    """(n, 2) sums of ``vectors`` (E, 2) grouped by ``rows`` (E,): the whole-array form of
+    "for each edge i -> j, add to cell i"."""
+    return np.column_stack([np.bincount(rows, weights=vectors[:, 0], minlength=n),
+                            np.bincount(rows, weights=vectors[:, 1], minlength=n)])
+
+
 # A Voronoi edge shorter than this (µm) is a degenerate contact of cocircular points
 # (square lattice), not a shared edge.
 DEGENERATE_EDGE = 1e-9
@@ -134,10 +141,8 @@ class Geometry:
         self._mark("centroids")
         _, m = self._pieces
         p = self._corners[0]
-        mx = np.bincount(p, weights=m[:, 0], minlength=self.n)
-        my = np.bincount(p, weights=m[:, 1], minlength=self.n)
         with np.errstate(divide="ignore", invalid="ignore"):
-            rel = np.column_stack([mx, my]) / self.areas[:, None]
+            rel = sum_per_cell(p, m, self.n) / self.areas[:, None]
         return self.positions + rel
 
     @cached_property
@@ -210,8 +215,7 @@ class Geometry:
         sel[sel] = self.ghosts.front[gi[sel]]
         i = src[sel]
         vec = ext[dst[sel]] - self.centroids[i]
-        g = np.column_stack([np.bincount(i, weights=vec[:, 0], minlength=self.n),
-                             np.bincount(i, weights=vec[:, 1], minlength=self.n)])
+        g = sum_per_cell(i, vec, self.n)
         norm = np.hypot(g[:, 0], g[:, 1])
         out = np.zeros_like(g)
         ok = norm > 0

@@ -11,6 +11,7 @@ from __future__ import annotations
 import attrs
 import numpy as np
 
+from cellsheet.geometry import sum_per_cell
 from cellsheet.hooks import Rule, hookimpl
 from cellsheet.scene import param
 
@@ -80,9 +81,7 @@ class PairPotential(Rule):
         a = np.sqrt(np.maximum(geometry.areas, 0.0) / np.pi)[nb.i]
         with np.errstate(divide="ignore", invalid="ignore"):
             f = np.where(r > 0, pair_force(r, a, p.U0, p.U1, p.r_a) / r, 0.0)
-        n = len(tissue)
-        return np.column_stack([np.bincount(nb.i, weights=f * sep[:, 0], minlength=n),
-                                np.bincount(nb.i, weights=f * sep[:, 1], minlength=n)])
+        return sum_per_cell(nb.i, f[:, None] * sep, len(tissue))
 
 
 class Wall(Rule):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import attrs
 import numpy as np
 
+from cellsheet.geometry import sum_per_cell
 from cellsheet.hooks import Rule, hookimpl
 from cellsheet.scene import param
 
@@ -84,11 +85,7 @@ class Alignment(Rule):
             return None
         nb = geometry.neighbours
         m = tissue.motility
-        diff = m[nb.j] - m[nb.i]
-        n = len(tissue)
-        return self.params.beta * np.column_stack([
-            np.bincount(nb.i, weights=diff[:, 0], minlength=n),
-            np.bincount(nb.i, weights=diff[:, 1], minlength=n)])
+        return self.params.beta * sum_per_cell(nb.i, m[nb.j] - m[nb.i], len(tissue))
 
 
 class FrontBias(Rule):
