@@ -1,0 +1,29 @@
+"""Observables of Too et al. on a live simulation or any stored frame.
+
+- ``observables``: per-cell |γ6|, polarity (PCA of the Voronoi vertices), defect charge
+  s = 6 − z, the peripheral/bulk split (A ≥ 27.8 µm²);
+- ``snapshot``: ``Snapshot`` (one configuration with lazy observables) from a ``Simulation``,
+  a ``Tissue`` + ``Geometry``, or a stored frame (geometry rebuilt on the stored positions);
+- ``profiles``: binned profiles over normalised x (A(x), |γ6(x)|, N±(x), P(s±)(x), speed);
+- ``series``: N_t, v̄(t), x_b(t), the border speed, velocity and motility fields;
+- ``ensemble_stats``: ⟨·⟩ over runs with the standard deviation and standard error.
+
+See docs/analysis.md.
+"""
+
+from .ensemble_stats import EnsembleStats, ensemble_stats, histogram_stats, on_common_times
+from .observables import (PERIPHERAL_AREA, Polarity, defect_charge, hexatic_order,
+                          is_peripheral, polarity, polygon_areas, polygon_centroids, ragged)
+from .profiles import (NBINS, Profiles, bin_centres, bin_index, binned_count, binned_mean,
+                       normalised_x, profiles)
+from .series import (BORDER_FIT_START, Field, LineFit, TimeSeries, border_speed, time_series,
+                     vector_field)
+from .snapshot import Snapshot, frames_at, load_snapshot, nearest_frame, run_boundary
+
+__all__ = ["PERIPHERAL_AREA", "NBINS", "BORDER_FIT_START", "Polarity", "Profiles", "TimeSeries",
+           "LineFit", "Field", "EnsembleStats", "Snapshot", "hexatic_order", "polarity",
+           "defect_charge", "is_peripheral", "polygon_areas", "polygon_centroids", "ragged",
+           "normalised_x", "bin_index", "bin_centres", "binned_count", "binned_mean",
+           "profiles", "time_series", "border_speed", "vector_field", "ensemble_stats",
+           "on_common_times", "histogram_stats", "load_snapshot", "nearest_frame", "frames_at",
+           "run_boundary"]

@@ -1,0 +1,94 @@
+"""Time series of a run (paper Fig. 3): N_t, the mean speed v̄(t), the maximum border
+displacement x_b(t) = max x over the cells, the border speed (slope of a line fitted to
+x_b(t) for t ≥ 10 hr), and velocity / motility fields of one configuration."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import attrs
+import numpy as np
+
+BORDER_FIT_START = 10.0  # hr: x_b(t) is close to linear after t ≈ 10 hr (paper)
+
+
+@attrs.frozen
+class TimeSeries:
+    """One value per stored frame."""
+
+    time: np.ndarray  # hr
+    step: np.ndarray
+    n_cells: np.ndarray  # N_t
+    mean_speed: np.ndarray  # v̄(t) = mean |v_i|, µm/hr
+    border: np.ndarray  # x_b(t) = max x_i, µm
+    mean_area: np.ndarray  # Ā(t), µm²
+
+
+def _reduce(values: np.ndarray, offset: np.ndarray, count: np.ndarray, op) -> np.ndarray:
+    out = np.full(len(count), np.nan)
+    ok = count > 0
+    if ok.any():
+        out[ok] = op.reduceat(values, offset[ok])
+    return out
+
+
+def time_series(run) -> TimeSeries:
+    """Time series of a ``RunFile`` (or a path to an output file)."""
+    if isinstance(run, (str, Path)):
+        from ..io import open_run
+
+        with open_run(run) as r:
+            return time_series(r)
+    h5 = run.h5
+    offset = h5["frames/offset"][:]
+    count = h5["frames/count"][:]
+    rows = int(offset[-1] + count[-1]) if len(count) else 0
+    x = h5["cells/position"][:rows, 0]
+    v = h5["cells/velocity"][:rows]
+    area = h5["cells/area"][:rows]
+    speed = np.hypot(v[:, 0], v[:, 1])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean_speed = _reduce(speed, offset, count, np.add) / count
+        mean_area = _reduce(area, offset, count, np.add) / count
+    return TimeSeries(time=h5["frames/time"][:], step=h5["frames/step"][:], n_cells=count,
+                      mean_speed=mean_speed, border=_reduce(x, offset, count, np.maximum),
+                      mean_area=mean_area)
+
+
+@attrs.frozen
+class LineFit:
+    slope: float  # µm/hr for x_b(t)
+    intercept: float
+    n: int  # points used
+
+
+def border_speed(time, border, t_min: float = BORDER_FIT_START,
+                 t_max: float | None = None) -> LineFit:
+    """Least-squares line through x_b(t) for t_min ≤ t (≤ t_max); NaN with fewer than two
+    points."""
+    t = np.asarray(time, dtype=np.float64)
+    xb = np.asarray(border, dtype=np.float64)
+    sel = (t >= t_min - 1e-9) & np.isfinite(xb)
+    if t_max is not None:
+        sel &= t <= t_max + 1e-9
+    if sel.sum() < 2:
+        return LineFit(np.nan, np.nan, int(sel.sum()))
+    slope, intercept = np.polyfit(t[sel], xb[sel], 1)
+    return LineFit(float(slope), float(intercept), int(sel.sum()))
+
+
+@attrs.frozen
+class Field:
+    """A vector per cell: positions (N, 2), vectors (N, 2), magnitudes (N,)."""
+
+    position: np.ndarray
+    vector: np.ndarray
+    magnitude: np.ndarray
+
+
+def vector_field(snapshot, kind: str = "velocity") -> Field:
+    """Velocity (µm/hr) or motility field of a ``Snapshot``."""
+    if kind not in ("velocity", "motility"):
+        raise ValueError(f"kind must be 'velocity' or 'motility', not {kind!r}")
+    vec = getattr(snapshot, kind)
+    return Field(snapshot.position, vec, np.hypot(vec[:, 0], vec[:, 1]))
