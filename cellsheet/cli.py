@@ -1,4 +1,4 @@
-"""Command line: ``cellsheet run``, ``cellsheet plugins``.
+"""Command line: ``cellsheet run``, ``cellsheet plugins``, ``cellsheet ensemble``, ``cellsheet figures``.
 
 Every error a user can cause ends in one line on stderr and a non-zero exit; set
 CELLSHEET_DEBUG=1 to see a traceback instead.
@@ -34,6 +34,37 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("-q", "--quiet", action="store_true", help="no progress bar or summary")
 
     sub.add_parser("plugins", help="list the installed rules, their parameters and hooks")
+
+    ens = sub.add_parser("ensemble", help="run every (condition x seed) of a scene on Dask")
+    ens.add_argument("scene", help="scene TOML file")
+    ens.add_argument("--runs", type=int, default=10, help="runs (seeds) per condition (10)")
+    ens.add_argument("--sweep", action="append", default=[], metavar="KEY=V1,V2,...",
+                     help="one condition per value (several --sweep: every combination), "
+                          "e.g. --sweep rules.area_gate.R_d=4.8,5.2,5.6")
+    ens.add_argument("-o", "--output", metavar="DIR", help="ensemble directory")
+    ens.add_argument("--scheduler", metavar="ADDRESS",
+                     help="use the Dask scheduler at ADDRESS instead of a local cluster")
+    ens.add_argument("--workers", type=int, help="worker processes of the local cluster "
+                                                 "(default: one per core)")
+    ens.add_argument("--steps", type=int, help="override run.steps")
+    ens.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                     help="override a scene value for every condition")
+    ens.add_argument("--overwrite", action="store_true", help="redo every run")
+    ens.add_argument("--dry-run", action="store_true",
+                     help="list the runs and what would be done, run nothing")
+    ens.add_argument("-q", "--quiet", action="store_true", help="no progress bar or summary")
+
+    fig = sub.add_parser("figures", help="draw the paper's figures from runs or ensembles")
+    fig.add_argument("inputs", nargs="+", metavar="RUN.h5|DIR",
+                     help="output files or ensemble directories (each is one figure family)")
+    fig.add_argument("-o", "--output", metavar="FIGDIR", help="directory for the PNGs and GIFs")
+    fig.add_argument("--times", metavar="T1,T2,...",
+                     help="profile times in hr (default 20,40,60,80,100)")
+    fig.add_argument("--map-times", metavar="T1,T2,...",
+                     help="times of the tessellation, field and defect maps (default 20,60,100)")
+    fig.add_argument("--movie-frames", type=int, default=60,
+                     help="at most this many frames in each movie (0: no movie)")
+    fig.add_argument("-q", "--quiet", action="store_true", help="do not list the files written")
     return p
 
 
@@ -44,6 +75,10 @@ def main(argv=None) -> int:
             return _run(args)
         if args.command == "plugins":
             return _plugins()
+        if args.command == "ensemble":
+            return _ensemble(args)
+        if args.command == "figures":
+            return _figures(args)
     except CellsheetError as exc:
         print(f"cellsheet: error: {exc}", file=sys.stderr)
         return exc.exit_code
@@ -140,6 +175,78 @@ def _run(args) -> int:
         for k, v in sorted(sim.profile.items(), key=lambda kv: -kv[1]):
             share = f"{100 * v / total:5.1f}%" if total and not k.startswith("rule:") else ""
             print(f"{k:<16} {v:8.3f}  {share}")
+    return 0
+
+
+def _ensemble(args) -> int:
+    from .ensemble import plan_ensemble, run_ensemble
+    from .errors import EnsembleError, SceneError
+
+    if not args.output:
+        raise SceneError("give the ensemble directory with -o DIR")
+    if args.workers is not None and args.workers < 1:
+        raise SceneError("--workers must be >= 1")
+    if args.workers is not None and args.scheduler:
+        raise SceneError("--workers sizes a local cluster; the cluster at --scheduler has its "
+                         "own workers")
+    plan = plan_ensemble(args.scene, args.output, runs=args.runs, sweeps=args.sweep,
+                         overrides=args.set, steps=args.steps)
+    if args.dry_run:
+        from .ensemble import inspect_run
+
+        for c in plan.conditions:
+            print(f"condition {c.index}: {c.label}" + (f"  ({' '.join(c.set)})" if c.set else ""))
+        for t in plan.tasks:
+            state = "redo" if args.overwrite else inspect_run(plan, t)
+            print(f"  {t.file}  condition {t.condition}  run {t.run}  seed {t.seed}  {state}")
+        return 0
+    start = time.perf_counter()
+    try:
+        result = run_ensemble(plan, scheduler=args.scheduler, workers=args.workers,
+                              overwrite=args.overwrite,
+                              progress=not args.quiet and sys.stderr.isatty())
+    except KeyboardInterrupt:
+        print(f"cellsheet: interrupted; finished runs are kept, run the same command again to "
+              f"continue ({plan.out})", file=sys.stderr)
+        return 130
+    failed = result.failed
+    if failed:
+        file, error = failed[0]
+        raise EnsembleError(f"{len(failed)} of {len(plan.tasks)} runs failed (see "
+                            f"{plan.out / 'index.json'}); first: {file}: {error}")
+    if not args.quiet:
+        print(f"{len(plan.tasks)} runs ({len(plan.conditions)} conditions x {plan.n_runs} "
+              f"seeds) in {plan.out}: {len(result.ran)} run now, {len(result.skipped)} already "
+              f"finished ({time.perf_counter() - start:.1f} s)")
+    return 0
+
+
+def _times(text, default):
+    from .errors import SceneError
+
+    if text is None:
+        return default
+    try:
+        return tuple(float(t) for t in text.split(",") if t.strip())
+    except ValueError:
+        raise SceneError(f"expected comma-separated times in hr, got {text!r}") from None
+
+
+def _figures(args) -> int:
+    from .errors import SceneError
+    from .figures import MAP_TIMES, PROFILE_TIMES, make_figures
+
+    if not args.output:
+        raise SceneError("give the figure directory with -o FIGDIR")
+    if args.movie_frames < 0:
+        raise SceneError("--movie-frames must be >= 0")
+    written = make_figures(args.inputs, args.output,
+                           times=_times(args.times, PROFILE_TIMES),
+                           map_times=_times(args.map_times, MAP_TIMES),
+                           movie_frames=args.movie_frames)
+    if not args.quiet:
+        for path in written:
+            print(path)
     return 0
 
 

@@ -77,3 +77,9 @@ class Interrupted(CellsheetError):
     def __init__(self, signal_name: str, step: int):
         self.signal_name, self.step = signal_name, step
         super().__init__(f"interrupted by {signal_name} after step {step}")
+
+
+class EnsembleError(CellsheetError):
+    """Some runs of an ensemble failed, or the ensemble cannot run (scheduler, directory)."""
+
+    exit_code = 5

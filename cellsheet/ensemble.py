@@ -1,0 +1,388 @@
+"""Ensembles: every (condition × seed) of a scene as one task on a Dask cluster.
+
+A *condition* is one combination of the ``--sweep`` values (the Cartesian product of all
+sweeps; one condition without sweeps). Run k of every condition uses seed k, spawned from one
+``numpy.random.SeedSequence`` whose root is the scene's ``run.seed``: seed_k is the first 63
+bits of ``SeedSequence(root).spawn(runs)[k].generate_state(1, uint64)``. The seeds depend on
+nothing else (not on the number of workers, the order tasks finish, the number of runs), so
+an ensemble gives the same files however it is scheduled, and conditions are paired: run k
+starts from the same initial sheet under every condition.
+
+Each task writes one HDF5 file ``DIR/c{condition}_r{run}.h5`` with the FrameWriter and
+Checkpointer of ``cellsheet run``. ``DIR/index.json`` lists the conditions, and for every run
+its seed, file and status; it is rewritten as runs finish. Running the same command again
+skips finished runs (their file holds the last step), continues partial files that hold a
+checkpoint (``cellsheet.io.checkpoint.resume``: bit-identical) and redoes the others.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import logging
+import os
+import time
+import tomllib
+import uuid
+from pathlib import Path
+
+import attrs
+import numpy as np
+
+from .errors import CellsheetError, EnsembleError, OutputError, SceneError
+
+INDEX = "index.json"
+FORBIDDEN_SWEEPS = {"run.seed": "seeds come from --runs (run k gets seed k of the ensemble)",
+                    "output.path": "each run writes its own file in the ensemble directory"}
+
+
+@attrs.frozen
+class Condition:
+    index: int
+    set: tuple  # ("dotted.key=value", ...) as given to --sweep
+    values: dict  # dotted.key -> parsed value
+    label: str
+
+
+@attrs.frozen
+class Task:
+    condition: int
+    run: int
+    seed: int
+    file: str  # name inside the ensemble directory
+    overrides: tuple  # every --set of this run, in order
+    steps: int
+
+
+@attrs.frozen
+class Plan:
+    scene: str  # absolute path of the scene file
+    out: Path
+    n_runs: int
+    base: tuple  # --set (and --steps) shared by every condition
+    sweeps: tuple  # ((key, (raw values...)), ...)
+    root_seed: int
+    conditions: tuple
+    tasks: tuple
+
+    def path(self, task: Task) -> Path:
+        return self.out / task.file
+
+
+def run_seeds(root_seed: int, runs: int) -> list[int]:
+    """The seed of each run: child k of SeedSequence(root_seed), as a non-negative int64."""
+    children = np.random.SeedSequence(int(root_seed)).spawn(int(runs))
+    return [int(c.generate_state(1, np.uint64)[0] >> np.uint64(1)) for c in children]
+
+
+def parse_sweep(text: str) -> tuple[str, tuple[str, ...]]:
+    """``"dotted.key=v1,v2"`` -> (key, ("v1", "v2")) (the values stay TOML text)."""
+    from .scene import parse_override
+
+    if "=" not in text:
+        raise SceneError(f"--sweep expects dotted.key=v1,v2,..., got {text!r}")
+    key, raw = text.split("=", 1)
+    parse_override(f"{key}=0")  # the key's syntax
+    key = key.strip()
+    if key in FORBIDDEN_SWEEPS:
+        raise SceneError(f"cannot sweep {key}: {FORBIDDEN_SWEEPS[key]}", key=key,
+                         source="--sweep")
+    values = tuple(v.strip() for v in raw.split(","))
+    if not values or any(v == "" for v in values):
+        raise SceneError(f"empty value in {raw!r}", key=key, source="--sweep")
+    if len(set(values)) != len(values):
+        raise SceneError(f"a value is repeated in {raw!r}", key=key, source="--sweep")
+    return key, values
+
+
+def _label(values: dict, scene_path: Path) -> str:
+    if not values:
+        return scene_path.stem
+    return ", ".join(f"{k.rsplit('.', 1)[-1]}={_fmt(v)}" for k, v in values.items())
+
+
+def _fmt(v) -> str:
+    return f"{v:g}" if isinstance(v, float) else str(v)
+
+
+def plan_ensemble(scene, out, *, runs: int = 10, sweeps=(), overrides=(), steps=None) -> Plan:
+    """Validate the scene under every condition and list the runs (nothing is run)."""
+    from .scene import load_scene, parse_override
+
+    scene_path = Path(scene).resolve()
+    if runs < 1:
+        raise SceneError("--runs must be >= 1")
+    base = list(overrides)
+    if steps is not None:
+        if steps < 0:
+            raise SceneError("--steps must be >= 0")
+        base.append(f"run.steps={int(steps)}")
+    for text in base:
+        key = ".".join(parse_override(text)[0])
+        if key in FORBIDDEN_SWEEPS:
+            raise SceneError(f"cannot be set in an ensemble: {FORBIDDEN_SWEEPS[key]}",
+                             key=key, source="--set")
+    parsed = [parse_sweep(s) for s in sweeps]
+    keys = [k for k, _ in parsed]
+    dup = {k for k in keys if keys.count(k) > 1}
+    if dup:
+        raise SceneError(f"--sweep: {sorted(dup)[0]} is swept twice")
+    root = load_scene(scene_path, base)
+    root_seed = root.run.seed
+    seeds = run_seeds(root_seed, runs)
+    combos = list(itertools.product(*[[(k, v) for v in vals] for k, vals in parsed]))
+    w_c = max(2, len(str(len(combos) - 1)))
+    w_r = max(2, len(str(runs - 1)))
+    out = Path(out).resolve()
+    conditions, tasks = [], []
+    for ci, combo in enumerate(combos):
+        cset = tuple(f"{k}={v}" for k, v in combo)
+        values = {k: parse_override(f"{k}={v}")[1] for k, v in combo}
+        try:
+            sc = load_scene(scene_path, base + list(cset))  # validates the condition
+        except SceneError as exc:
+            if exc.key is not None and any(exc.key == k or exc.key.startswith(k + ".")
+                                           for k in keys) and exc.source == "--set":
+                raise SceneError(exc.args[0].split(": ", 1)[-1], key=exc.key,
+                                 source="--sweep") from None
+            raise
+        conditions.append(Condition(ci, cset, values, _label(values, scene_path)))
+        for ri, seed in enumerate(seeds):
+            name = f"c{ci:0{w_c}d}_r{ri:0{w_r}d}.h5"
+            tasks.append(Task(ci, ri, seed, name,
+                              tuple(base) + cset + (f"run.seed={seed}", 'output.path=""'),
+                              int(sc.run.steps)))
+    return Plan(str(scene_path), out, runs, tuple(base), tuple(parsed), root_seed,
+                tuple(conditions), tuple(tasks))
+
+
+# -- the state of one run's file ---------------------------------------------------------------
+def _comparable(scene: dict) -> dict:
+    out = json.loads(json.dumps(scene))
+    out.get("output", {}).pop("path", None)
+    return out
+
+
+def planned_scene(plan: Plan, task: Task) -> dict:
+    from .scene import load_scene, scene_to_toml
+
+    return tomllib.loads(scene_to_toml(load_scene(plan.scene, task.overrides)))
+
+
+def inspect_run(plan: Plan, task: Task, scene: dict | None = None) -> str:
+    """``"new"`` (no file), ``"done"`` (the file holds the last step), ``"resume"`` (partial,
+    with a checkpoint), ``"redo"`` (partial without checkpoint, or unreadable). A file of a
+    different run (other scene or seed) is an ``OutputError``."""
+    import h5py
+
+    from .io.checkpoint import read_checkpoint
+
+    path = plan.path(task)
+    if not path.exists():
+        return "new"
+    try:
+        with h5py.File(path, "r", libver="latest", swmr=True) as h5:
+            stored = tomllib.loads(h5.attrs["scene"])
+            seed = int(h5.attrs["seed"])
+            steps = h5["frames/step"][:]
+            state = read_checkpoint(h5)
+    except (OSError, KeyError, ValueError, tomllib.TOMLDecodeError):
+        return "redo"
+    scene = planned_scene(plan, task) if scene is None else scene
+    if seed != task.seed or _comparable(stored) != _comparable(scene):
+        raise OutputError(f"{path} holds a different run than this ensemble (scene or seed "
+                          "differ); use another -o DIR, or --overwrite to redo every run")
+    if len(steps) and int(steps[-1]) == task.steps:
+        return "done"
+    if state is not None and int(state["step"]) < task.steps:
+        return "resume"
+    return "redo"
+
+
+# -- one task (runs on a worker) ---------------------------------------------------------------
+def run_task(spec: dict) -> dict:
+    """Run (or continue) one run of an ensemble; never raises for a failed run."""
+    from .io import FrameWriter
+    from .io.checkpoint import Checkpointer, resume
+    from .scene import load_scene
+    from .scheduler import Simulation
+
+    start = time.perf_counter()
+    path = Path(spec["path"])
+    out = {"file": path.name, "status": "failed", "step": None, "cells": None, "error": None,
+           "worker": f"{os.uname().nodename}:{os.getpid()}"}
+    try:
+        if spec["mode"] == "resume":
+            sim, writer = resume(path, steps=spec["steps"])
+        else:
+            scene = load_scene(spec["scene"], spec["overrides"])
+            writer = FrameWriter(path, scene.output.every, overwrite=True,
+                                 vertices=scene.output.vertices)
+            sim = Simulation(scene, observers=[writer,
+                                               Checkpointer(writer, scene.output.checkpoint_every)])
+        with sim:
+            sim.run(max(spec["steps"] - sim.step_index, 0))
+        out.update(status="done", step=sim.step_index, cells=len(sim.tissue))
+    except CellsheetError as exc:
+        out["error"] = str(exc)
+    except Exception as exc:  # a bug: reported in the index, the ensemble goes on
+        out["error"] = f"internal error: {type(exc).__name__}: {exc}"
+    out["seconds"] = round(time.perf_counter() - start, 3)
+    return out
+
+
+# -- the index -------------------------------------------------------------------------------
+def _index(plan: Plan, status: dict) -> dict:
+    from . import __version__
+
+    return {
+        "cellsheet_version": __version__,
+        "scene": plan.scene,
+        "set": list(plan.base),
+        "sweeps": [{"key": k, "values": list(v)} for k, v in plan.sweeps],
+        "n_runs": plan.n_runs,
+        "root_seed": plan.root_seed,
+        "conditions": [{"index": c.index, "label": c.label, "set": list(c.set),
+                        "values": c.values} for c in plan.conditions],
+        "runs": [{"condition": t.condition, "run": t.run, "seed": t.seed, "file": t.file,
+                  "steps": t.steps, **status[t.file]} for t in plan.tasks],
+    }
+
+
+_TASK_KEYS = ("condition", "run", "seed", "file", "steps")
+
+
+def write_index(plan: Plan, status: dict) -> Path:
+    plan.out.mkdir(parents=True, exist_ok=True)
+    path = plan.out / INDEX
+    tmp = path.with_name(f".{INDEX}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(_index(plan, status), indent=1, ensure_ascii=False) + "\n")
+    os.replace(tmp, path)
+    return path
+
+
+def read_index(directory) -> dict:
+    path = Path(directory) / INDEX
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise OutputError(f"cannot read {path}: {exc}") from None
+
+
+# -- running ---------------------------------------------------------------------------------
+def default_workers() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+class _Cluster:
+    """A Dask client: on an existing scheduler, or on a LocalCluster of processes."""
+
+    def __init__(self, scheduler: str | None, workers: int | None, tasks: int):
+        from dask.distributed import Client, LocalCluster
+
+        self.cluster = None
+        if scheduler:
+            try:
+                self.client = Client(scheduler, timeout="10s")
+            except (OSError, TimeoutError, ValueError) as exc:
+                raise EnsembleError(f"cannot connect to the Dask scheduler at {scheduler}: "
+                                    f"{exc}") from None
+        else:
+            n = max(1, min(workers or default_workers(), tasks))
+            self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                        dashboard_address=None, silence_logs=logging.ERROR)
+            self.client = Client(self.cluster)
+
+    def close(self) -> None:
+        self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+
+
+@attrs.frozen
+class EnsembleResult:
+    status: dict  # file -> its entry in index.json (without the task's own keys)
+    ran: tuple  # files run (or continued) by this call
+    skipped: tuple  # files that were already finished
+
+    @property
+    def failed(self) -> list[tuple[str, str]]:
+        """[(file, error)] of runs that did not finish."""
+        return [(f, s.get("error") or s["status"]) for f, s in self.status.items()
+                if s["status"] != "done"]
+
+
+def run_ensemble(plan: Plan, *, client=None, scheduler: str | None = None,
+                 workers: int | None = None, overwrite: bool = False, progress: bool = False
+                 ) -> EnsembleResult:
+    """Run every unfinished run of ``plan``.
+
+    ``client``: an existing ``dask.distributed.Client`` (else one is made: on ``scheduler``,
+    or a LocalCluster of ``workers`` processes, default one per core)."""
+    from tqdm import tqdm
+
+    plan.out.mkdir(parents=True, exist_ok=True)
+    previous = {}
+    if (plan.out / INDEX).exists():
+        try:
+            previous = {r["file"]: r for r in read_index(plan.out).get("runs", [])}
+        except (OutputError, AttributeError, KeyError, TypeError):
+            previous = {}
+    status, todo = {}, []
+    for task in plan.tasks:
+        state = "redo" if overwrite and plan.path(task).exists() else inspect_run(plan, task)
+        if state == "done":
+            old = previous.get(task.file, {})
+            keep = old.get("status") == "done" and old.get("seed") == task.seed
+            status[task.file] = {k: v for k, v in old.items() if k not in _TASK_KEYS} if keep \
+                else {"status": "done", "step": task.steps, "error": None}
+        else:
+            status[task.file] = {"status": "pending", "step": None, "error": None}
+            todo.append((task, "resume" if state == "resume" else "new"))
+    write_index(plan, status)
+    bar = tqdm(total=len(plan.tasks), initial=len(plan.tasks) - len(todo), unit="run",
+               desc="runs", disable=not progress)
+    own = None
+    try:
+        if todo:
+            if client is None:
+                own = _Cluster(scheduler, workers, len(todo))
+                client = own.client
+            from dask.distributed import as_completed
+
+            futures = {}
+            for task, mode in todo:
+                spec = {"path": str(plan.path(task)), "scene": plan.scene,
+                        "overrides": list(task.overrides), "steps": task.steps, "mode": mode}
+                fut = client.submit(run_task, spec, pure=False,
+                                    key=f"cellsheet-{Path(task.file).stem}-{uuid.uuid4().hex}")
+                futures[fut] = task
+                status[task.file]["status"] = "running" if mode == "new" else "resuming"
+            write_index(plan, status)
+            for fut in as_completed(list(futures)):
+                task = futures[fut]
+                try:
+                    result = fut.result()
+                except Exception as exc:  # the worker died, or Dask gave up on the task
+                    result = {"status": "failed", "error": f"{type(exc).__name__}: {exc}"}
+                result.pop("file", None)
+                if result.get("status") == "done" and status[task.file]["status"] == "resuming":
+                    result["resumed"] = True
+                status[task.file] = result
+                write_index(plan, status)
+                bar.update(1)
+    except BaseException:
+        for entry in status.values():
+            if entry["status"] in ("running", "resuming"):
+                entry["status"] = "interrupted"
+        write_index(plan, status)
+        raise
+    finally:
+        bar.close()
+        if own is not None:
+            own.close()
+    ran = tuple(t.file for t, _ in todo)
+    return EnsembleResult(status, ran, tuple(t.file for t in plan.tasks if t.file not in ran))
