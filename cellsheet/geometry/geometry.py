@@ -108,8 +108,15 @@ class Geometry:
         p = tris[t, k]
         q = tris[t, (k + 1) % 3]
         r = tris[t, (k + 2) % 3]
-        sel = p < n
+        sel = np.flatnonzero(p < n)
+        sel = sel[np.argsort(p[sel], kind="stable")]  # grouped by cell: reductions use reduceat
         return p[sel], q[sel], r[sel], t[sel]
+
+    @cached_property
+    def _groups(self) -> np.ndarray:
+        """Start of each cell's run of corners (every cell has one once the mesh is valid)."""
+        p = self._corners[0]
+        return np.flatnonzero(np.r_[True, p[1:] != p[:-1]])
 
     # -- products ----------------------------------------------------------------------
     @cached_property
@@ -194,10 +201,11 @@ class Geometry:
         ext, _, _, _, cc = self._mesh
         p, _, _, t = self._corners
         d = np.hypot(*(cc[t] - ext[p]).T)
-        order = np.lexsort((-d, p))
-        first = np.ones(len(order), dtype=bool)
-        first[1:] = p[order][1:] != p[order][:-1]
-        rows = order[first]
+        starts = self._groups
+        best = np.maximum.reduceat(d, starts)
+        is_best = d == np.repeat(best, np.diff(np.r_[starts, len(d)]))
+        idx = np.flatnonzero(is_best)
+        rows = idx[np.r_[True, p[idx][1:] != p[idx][:-1]]]  # first furthest corner per cell
         point = np.full((self.n, 2), np.nan)
         dist = np.zeros(self.n)
         point[p[rows]] = cc[t[rows]]
@@ -232,13 +240,15 @@ class Geometry:
         ang = np.arctan2(rel[:, 1], rel[:, 0])
         order = np.lexsort((ang, p))
         verts, cell = cc[t[order]], p[order]
-        # cocircular points repeat a Voronoi vertex (to round-off): keep one of each run
-        nxt = np.roll(np.arange(len(cell)), -1)
+        # cocircular points repeat a Voronoi vertex (to round-off): keep one of each run. The
+        # vertices are sorted by angle, so a run is consecutive, possibly wrapping around from
+        # the last vertex of a cell to its first: drop a vertex equal to the one before it or
+        # to its cell's first vertex (which is always kept).
         start = np.r_[True, cell[1:] != cell[:-1]]
         first_of = np.maximum.accumulate(np.where(start, np.arange(len(cell)), 0))
-        last = np.r_[cell[1:] != cell[:-1], True]
-        nxt = np.where(last, first_of, nxt)
-        dup = np.hypot(*(verts - verts[nxt]).T) <= DEGENERATE_EDGE
+        prev = np.maximum(np.arange(len(cell)) - 1, 0)
+        dup = (np.hypot(*(verts - verts[prev]).T) <= DEGENERATE_EDGE) | \
+              (np.hypot(*(verts - verts[first_of]).T) <= DEGENERATE_EDGE)
         dup &= ~start  # each cell keeps its first vertex
         verts, cell = verts[~dup], cell[~dup]
         count = np.bincount(cell, minlength=self.n)
