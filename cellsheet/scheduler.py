@@ -347,7 +347,11 @@ class Simulation:
         if progress:
             from tqdm import tqdm
 
-            bar = tqdm(total=steps, unit="step", dynamic_ncols=True, leave=True)
+            import shutil
+
+            width = shutil.get_terminal_size((100, 20)).columns or 100  # 0 on a bare pty
+            bar = tqdm(total=steps, unit="step", ncols=min(width, 120), leave=True,
+                       mininterval=0.5)
         try:
             if self.step_index == 0:
                 self._observe(final=True)
