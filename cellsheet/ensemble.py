@@ -95,10 +95,13 @@ def parse_sweep(text: str) -> tuple[str, tuple[str, ...]]:
     return key, values
 
 
-def _label(values: dict, scene_path: Path) -> str:
-    if not values:
+def _label(values: dict, fixed: dict, scene_path: Path) -> str:
+    """``R_d=4.8`` from the swept values, then the rule parameters --set for every condition;
+    the scene file's name when there are neither."""
+    items = {**values, **{k: v for k, v in fixed.items() if k not in values}}
+    if not items:
         return scene_path.stem
-    return ", ".join(f"{k.rsplit('.', 1)[-1]}={_fmt(v)}" for k, v in values.items())
+    return ", ".join(f"{k.rsplit('.', 1)[-1]}={_fmt(v)}" for k, v in items.items())
 
 
 def _fmt(v) -> str:
@@ -127,6 +130,11 @@ def plan_ensemble(scene, out, *, runs: int = 10, sweeps=(), overrides=(), steps=
     dup = {k for k in keys if keys.count(k) > 1}
     if dup:
         raise SceneError(f"--sweep: {sorted(dup)[0]} is swept twice")
+    fixed = {}
+    for text in base:
+        path, value = parse_override(text)
+        if path[0] == "rules":
+            fixed[".".join(path)] = value
     root = load_scene(scene_path, base)
     root_seed = root.run.seed
     seeds = run_seeds(root_seed, runs)
@@ -146,7 +154,7 @@ def plan_ensemble(scene, out, *, runs: int = 10, sweeps=(), overrides=(), steps=
                 raise SceneError(exc.args[0].split(": ", 1)[-1], key=exc.key,
                                  source="--sweep") from None
             raise
-        conditions.append(Condition(ci, cset, values, _label(values, scene_path)))
+        conditions.append(Condition(ci, cset, values, _label(values, fixed, scene_path)))
         for ri, seed in enumerate(seeds):
             name = f"c{ci:0{w_c}d}_r{ri:0{w_r}d}.h5"
             tasks.append(Task(ci, ri, seed, name,
@@ -293,7 +301,7 @@ class _Cluster:
         else:
             n = max(1, min(workers or default_workers(), tasks))
             self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                        dashboard_address=None, silence_logs=logging.ERROR)
+                                        dashboard_address=":0", silence_logs=logging.ERROR)
             self.client = Client(self.cluster)
 
     def close(self) -> None:

@@ -7,17 +7,9 @@ from pathlib import Path
 import numpy as np
 
 
-def tessellation_png(polygons, values, path, *, height: float, title: str = "",
-                     label: str = "area (µm²)", cmap: str = "viridis", vmax=None,
-                     x_min: float = 0.0) -> Path:
-    """Draw cell polygons coloured by ``values``; cells crossing the seam are drawn at both
-    ends of the strip so the picture is periodic."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.collections import PolyCollection
-
+def periodic_polygons(polygons, values, height: float):
+    """Polygons (and their values) with every cell that crosses the seam repeated at the other
+    end of the strip, so a picture of [0, height) is periodic."""
     polys, vals = [], []
     for poly, v in zip(polygons, values):
         polys.append(poly)
@@ -29,21 +21,57 @@ def tessellation_png(polygons, values, path, *, height: float, title: str = "",
         if hi > height:
             polys.append(poly - (0.0, height))
             vals.append(v)
-    xs = np.concatenate([p[:, 0] for p in polys]) if polys else np.array([0.0, 1.0])
-    width = float(xs.max() - min(xs.min(), x_min))
-    fig_w = 10.0
-    fig_h = max(3.0, min(12.0, fig_w * height / max(width, 1e-9))) + 0.6
-    fig, ax = plt.subplots(figsize=(fig_w, fig_h), dpi=110)
-    pc = PolyCollection(polys, array=np.asarray(vals), cmap=cmap, edgecolors="k",
-                        linewidths=0.25)
-    if vmax is not None:
-        pc.set_clim(0, vmax)
+    return polys, vals
+
+
+def add_tessellation(ax, polygons, values=None, *, height: float, cmap="viridis", norm=None,
+                     colors=None, linewidth: float = 0.25, edgecolor="k"):
+    """Add the cell polygons to ``ax`` coloured by ``values`` (through ``cmap``/``norm``) or
+    with explicit ``colors`` (one per cell); returns the PolyCollection."""
+    from matplotlib.collections import PolyCollection
+
+    if colors is not None:
+        polys, cols = periodic_polygons(polygons, list(colors), height)
+        pc = PolyCollection(polys, facecolors=cols, edgecolors=edgecolor, linewidths=linewidth)
+    else:
+        polys, vals = periodic_polygons(polygons, values, height)
+        pc = PolyCollection(polys, array=np.asarray(vals, dtype=float), cmap=cmap, norm=norm,
+                            edgecolors=edgecolor, linewidths=linewidth)
     ax.add_collection(pc)
-    ax.set_xlim(min(xs.min(), x_min) - 1.0, xs.max() + 1.0)
+    return pc
+
+
+def strip_axes(ax, *, height: float, x_min: float, x_max: float, wall: bool = True) -> None:
+    """Limits, equal aspect, labels and the wall line of a picture of the strip."""
+    ax.set_xlim(x_min - 1.0, x_max + 1.0)
     ax.set_ylim(0.0, height)
     ax.set_aspect("equal")
     ax.set_xlabel("x (µm)")
     ax.set_ylabel("y (µm)")
+    if wall:
+        ax.axvline(x_min, color="0.3", lw=1.0)
+
+
+def tessellation_png(polygons, values, path, *, height: float, title: str = "",
+                     label: str = "area (µm²)", cmap: str = "viridis", vmax=None,
+                     x_min: float = 0.0) -> Path:
+    """Draw cell polygons coloured by ``values``; cells crossing the seam are drawn at both
+    ends of the strip so the picture is periodic."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    polygons = list(polygons)
+    xs = np.concatenate([p[:, 0] for p in polygons]) if polygons else np.array([0.0, 1.0])
+    width = float(xs.max() - min(xs.min(), x_min))
+    fig_w = 10.0
+    fig_h = max(3.0, min(12.0, fig_w * height / max(width, 1e-9))) + 0.6
+    fig, ax = plt.subplots(figsize=(fig_w, fig_h), dpi=110)
+    pc = add_tessellation(ax, polygons, values, height=height, cmap=cmap)
+    if vmax is not None:
+        pc.set_clim(0, vmax)
+    strip_axes(ax, height=height, x_min=min(xs.min(), x_min), x_max=xs.max(), wall=False)
     ax.axvline(x_min, color="0.3", lw=1.0)  # the wall
     if title:
         ax.set_title(title)

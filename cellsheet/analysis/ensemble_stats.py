@@ -54,11 +54,12 @@ def on_common_times(series, *, decimals: int = 9):
     return times, out
 
 
-def histogram_stats(samples, bins, *, density: bool = True) -> tuple[np.ndarray, EnsembleStats]:
+def histogram_stats(samples, bins, *, density: bool = True, fraction: bool = False
+                    ) -> tuple[np.ndarray, EnsembleStats]:
     """Histogram of each run's samples on common ``bins``, then ``ensemble_stats`` per bin.
 
-    ``density``: each run's histogram integrates to 1 (a run without samples gives NaN).
-    Returns (bin edges, stats)."""
+    ``density``: each run's histogram integrates to 1; ``fraction`` (instead): each run's
+    counts sum to 1. A run without samples gives NaN then. Returns (bin edges, stats)."""
     edges = np.asarray(bins, dtype=np.float64)
     hists = []
     for s in samples:
@@ -66,7 +67,10 @@ def histogram_stats(samples, bins, *, density: bool = True) -> tuple[np.ndarray,
         s = s[np.isfinite(s)]
         h, _ = np.histogram(s, bins=edges)
         h = h.astype(np.float64)
-        if density:
-            h = h / (h.sum() * np.diff(edges)) if h.sum() else np.full(len(h), np.nan)
+        if fraction or density:
+            if h.sum():
+                h = h / (h.sum() * (1.0 if fraction else np.diff(edges)))
+            else:
+                h = np.full(len(h), np.nan)
         hists.append(h)
     return edges, ensemble_stats(hists)

@@ -9,6 +9,8 @@ from pathlib import Path
 import attrs
 import numpy as np
 
+from .observables import PERIPHERAL_AREA
+
 BORDER_FIT_START = 10.0  # hr: x_b(t) is close to linear after t ≈ 10 hr (paper)
 
 
@@ -22,6 +24,8 @@ class TimeSeries:
     mean_speed: np.ndarray  # v̄(t) = mean |v_i|, µm/hr
     border: np.ndarray  # x_b(t) = max x_i, µm
     mean_area: np.ndarray  # Ā(t), µm²
+    bulk_speed: np.ndarray  # mean |v_i| over bulk cells (A < 27.8 µm²), µm/hr
+    peripheral_speed: np.ndarray  # mean |v_i| over peripheral cells (A ≥ 27.8 µm²)
 
 
 def _reduce(values: np.ndarray, offset: np.ndarray, count: np.ndarray, op) -> np.ndarray:
@@ -32,13 +36,21 @@ def _reduce(values: np.ndarray, offset: np.ndarray, count: np.ndarray, op) -> np
     return out
 
 
-def time_series(run) -> TimeSeries:
+def _masked_mean(values, mask, offset, count) -> np.ndarray:
+    n = _reduce(mask.astype(np.float64), offset, count, np.add)
+    s = _reduce(np.where(mask, values, 0.0), offset, count, np.add)
+    out = np.full(len(count), np.nan)
+    np.divide(s, n, out=out, where=n > 0)
+    return out
+
+
+def time_series(run, peripheral_area: float = PERIPHERAL_AREA) -> TimeSeries:
     """Time series of a ``RunFile`` (or a path to an output file)."""
     if isinstance(run, (str, Path)):
         from ..io import open_run
 
         with open_run(run) as r:
-            return time_series(r)
+            return time_series(r, peripheral_area)
     h5 = run.h5
     offset = h5["frames/offset"][:]
     count = h5["frames/count"][:]
@@ -50,9 +62,12 @@ def time_series(run) -> TimeSeries:
     with np.errstate(invalid="ignore", divide="ignore"):
         mean_speed = _reduce(speed, offset, count, np.add) / count
         mean_area = _reduce(area, offset, count, np.add) / count
+    peripheral = area >= peripheral_area
     return TimeSeries(time=h5["frames/time"][:], step=h5["frames/step"][:], n_cells=count,
                       mean_speed=mean_speed, border=_reduce(x, offset, count, np.maximum),
-                      mean_area=mean_area)
+                      mean_area=mean_area,
+                      bulk_speed=_masked_mean(speed, ~peripheral, offset, count),
+                      peripheral_speed=_masked_mean(speed, peripheral, offset, count))
 
 
 @attrs.frozen
