@@ -17,8 +17,8 @@ except PackageNotFoundError:  # pragma: no cover - running from a source tree
     __version__ = "0.0.0+source"
 
 from .boundary import Boundary
-from .errors import (CellsheetError, InitialConditionError, NumericalInstabilityError,
-                     OutputError, PluginError, SceneError)
+from .errors import (CellsheetError, EnsembleError, InitialConditionError,
+                     NumericalInstabilityError, OutputError, PluginError, SceneError)
 from .geometry import Geometry
 from .hooks import Rule, hookimpl
 from .io import FrameWriter, open_run
@@ -29,4 +29,4 @@ from .tissue import Cell, Tissue
 __all__ = ["__version__", "Simulation", "Tissue", "Cell", "Boundary", "Geometry", "Rule",
            "hookimpl", "param", "load_scene", "scene_from_dict", "FrameWriter", "open_run",
            "CellsheetError", "SceneError", "PluginError", "InitialConditionError",
-           "NumericalInstabilityError", "OutputError"]
+           "NumericalInstabilityError", "OutputError", "EnsembleError"]
