@@ -200,6 +200,12 @@ def _ensemble(args) -> int:
             state = "redo" if args.overwrite else inspect_run(plan, t)
             print(f"  {t.file}  condition {t.condition}  run {t.run}  seed {t.seed}  {state}")
         return 0
+    import signal
+
+    def stop(signum, frame):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, stop)  # SIGTERM stops the cluster like Ctrl-C
     start = time.perf_counter()
     try:
         result = run_ensemble(plan, scheduler=args.scheduler, workers=args.workers,
@@ -209,15 +215,18 @@ def _ensemble(args) -> int:
         print(f"cellsheet: interrupted; finished runs are kept, run the same command again to "
               f"continue ({plan.out})", file=sys.stderr)
         return 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     failed = result.failed
     if failed:
         file, error = failed[0]
         raise EnsembleError(f"{len(failed)} of {len(plan.tasks)} runs failed (see "
                             f"{plan.out / 'index.json'}); first: {file}: {error}")
     if not args.quiet:
-        print(f"{len(plan.tasks)} runs ({len(plan.conditions)} conditions x {plan.n_runs} "
-              f"seeds) in {plan.out}: {len(result.ran)} run now, {len(result.skipped)} already "
-              f"finished ({time.perf_counter() - start:.1f} s)")
+        nc, nr = len(plan.conditions), plan.n_runs
+        print(f"{len(plan.tasks)} runs ({nc} condition{'s' * (nc != 1)} x {nr} "
+              f"seed{'s' * (nr != 1)}) in {plan.out}: {len(result.ran)} ran now, "
+              f"{len(result.skipped)} already finished ({time.perf_counter() - start:.1f} s)")
     return 0
 
 

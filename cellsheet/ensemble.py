@@ -351,8 +351,11 @@ def run_ensemble(plan: Plan, *, client=None, scheduler: str | None = None,
             status[task.file] = {"status": "pending", "step": None, "error": None}
             todo.append((task, "resume" if state == "resume" else "new"))
     write_index(plan, status)
+    import shutil
+
+    width = shutil.get_terminal_size((100, 20)).columns or 100  # 0 on a bare pty
     bar = tqdm(total=len(plan.tasks), initial=len(plan.tasks) - len(todo), unit="run",
-               desc="runs", disable=not progress)
+               desc="runs", disable=not progress, ncols=min(width, 120))
     own = None
     try:
         if todo:

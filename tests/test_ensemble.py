@@ -236,12 +236,12 @@ def cli_args(out, *extra):
 def test_cli_on_an_existing_scheduler(cluster, reference, tmp_path, capsys):
     out = tmp_path / "cli"
     assert main(cli_args(out, "--scheduler", cluster.scheduler.address)) == 0
-    assert "4 run now, 0 already finished" in capsys.readouterr().out
+    assert "4 ran now, 0 already finished" in capsys.readouterr().out
     for task in reference.tasks:
         assert_same_file(out / task.file, reference.path(task))
     (out / "c00_r01.h5").unlink()
     assert main(cli_args(out, "--workers", "1")) == 0  # its own LocalCluster
-    assert "1 run now, 3 already finished" in capsys.readouterr().out
+    assert "1 ran now, 3 already finished" in capsys.readouterr().out
     assert_same_file(out / "c00_r01.h5", reference.out / "c00_r01.h5")
 
 
