@@ -55,8 +55,28 @@ def _collinear(points: np.ndarray) -> bool:
 
 
 def circumcenters(points: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Circumcentres (M, 2) and circumradii (M,) of triangles; relative to the first corner
-    to keep round-off small far from the origin."""
+    """Circumcentres (M, 2) and circumradii (M,) of triangles, computed relative to a corner
+    to keep round-off small far from the origin.
+
+    The corner is the first one, except where the angle there is tiny (a sliver whose other
+    two corners nearly coincide): relative to it the cross product would lose digits (~4 for
+    corners 1e-12 µm apart, moving the circumcentre by ~1e-4 µm, so that polygons and areas
+    disagree). Those triangles are computed from the corner opposite their longest edge,
+    whose two edge vectors are the short ones."""
+    a, u, d2, ab2, ac2 = _relative(points, tris)
+    sliver = d2 < 4e-6 * ab2 * ac2  # sin² of the angle at the first corner below 1e-6
+    if sliver.any():
+        t = tris[sliver]
+        p = points[t]
+        opposite = p[:, [1, 2, 0]] - p[:, [2, 0, 1]]  # the edge opposite corner k
+        k = np.argmax(np.einsum("mkd,mkd->mk", opposite, opposite), axis=1)
+        rotated = np.take_along_axis(t, (k[:, None] + np.arange(3)) % 3, axis=1)
+        a[sliver], u[sliver] = _relative(points, rotated)[:2]
+    return a + u, np.hypot(u[:, 0], u[:, 1])
+
+
+def _relative(points: np.ndarray, tris: np.ndarray):
+    """First corner a, circumcentre relative to it, and d², |ab|², |ac|² (d = 2 ab x ac)."""
     a = points[tris[:, 0]]
     ab = points[tris[:, 1]] - a
     ac = points[tris[:, 2]] - a
@@ -66,4 +86,4 @@ def circumcenters(points: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, np.
     with np.errstate(divide="ignore", invalid="ignore"):
         ux = (ac[:, 1] * ab2 - ab[:, 1] * ac2) / d
         uy = (ab[:, 0] * ac2 - ac[:, 0] * ab2) / d
-    return a + np.column_stack([ux, uy]), np.hypot(ux, uy)
+    return a, np.column_stack([ux, uy]), d * d, ab2, ac2
