@@ -263,15 +263,24 @@ class Simulation:
         d = t.position - before
         d[:, 1] -= self.boundary.height * np.round(d[:, 1] / self.boundary.height)
         jump = np.hypot(d[:, 0], d[:, 1])
-        k = int(np.argmax(jump)) if len(jump) else 0
         if len(jump) and "areas" in geo.__dict__:
-            radius = np.sqrt(max(float(np.min(geo.areas)), 0.0) / np.pi)
-            limit = self.scene.run.max_step_fraction * radius
-            if jump[k] > limit:
+            # each cell against the smallest cell it touches: a jump that is large for the
+            # cells around it, not for the smallest cell anywhere in the sheet
+            local = np.maximum(geo.areas, 0.0)
+            if "neighbours" in geo.__dict__:
+                nb = geo.neighbours
+                local = local.copy()
+                np.minimum.at(local, nb.i, np.maximum(geo.areas[nb.j], 0.0))
+            limit = self.scene.run.max_step_fraction * np.sqrt(local / np.pi)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ratio = np.where(limit > 0, jump / limit, np.where(jump > 0, np.inf, 0.0))
+            k = int(np.argmax(ratio))
+            if ratio[k] > 1.0:
                 raise NumericalInstabilityError(
-                    f"moved {jump[k]:.3g} µm in a step of {dt:.3g} hr, more than {limit:.3g} µm "
-                    f"(run.max_step_fraction x smallest cell radius); reduce run.dt or set "
-                    f"run.adaptive = true", step=self.step_index + 1, cell=int(t.ids[k]))
+                    f"moved {jump[k]:.3g} µm in a step of {dt:.3g} hr, more than {limit[k]:.3g} µm "
+                    f"(run.max_step_fraction x the radius of the smallest cell it touches); "
+                    f"reduce run.dt or set run.adaptive = true", step=self.step_index + 1,
+                    cell=int(t.ids[k]))
 
     def _divide(self) -> None:
         """Gates (cheap ones first, stopping when none pass), placement, bookkeeping."""

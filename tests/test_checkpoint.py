@@ -154,3 +154,16 @@ def test_killed_run_keeps_its_frames_and_resumes(tmp_path, how):
         assert np.isfinite(f["cells/position"][:last]).all()
     subprocess.run(_cli("--resume", str(cut), "-q", "--no-figure"), check=True, timeout=300)
     assert_same_file(full, cut)
+
+
+def test_extending_a_run_records_the_new_step_count(tmp_path):
+    short = tmp_path / "short.h5"
+    run_to(short, 40)
+    sim, _ = resume(short, steps=60)
+    with sim:
+        sim.run(60 - sim.step_index)
+    import tomllib
+
+    with h5py.File(short, "r") as f:
+        assert tomllib.loads(f.attrs["scene"])["run"]["steps"] == 60
+        assert f["frames/step"][-1] == 60

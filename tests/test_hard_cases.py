@@ -232,7 +232,7 @@ def test_daughter_placed_near_a_neighbour_stays_finite():
 def test_daughter_placed_next_to_a_neighbour_trips_the_guard_clearly():
     """1e-9 µm from a neighbour the two share its Voronoi cell and one of them gets a sliver
     of it (radius ~0.004 µm): the displacement guard, which compares every jump with the
-    smallest cell's radius, stops the run at the next step, naming it and the cell that
+    radius of the smallest cell each cell touches, stops the run at the next step, naming the cell that
     moved."""
     sim = division_sim(NextToNeighbour(gap=1e-9))
     n0 = len(sim.tissue)
@@ -374,8 +374,8 @@ def test_stiff_repulsion_trips_the_guard_clearly():
     with pytest.raises(NumericalInstabilityError,
                        match=r"numerical instability at step \d+, cell \d+: moved [\d.]+ µm in a "
                              r"step of 0\.01 hr, more than [\d.]+ µm \(run\.max_step_fraction "
-                             r"x smallest cell radius\); reduce run\.dt or set run\.adaptive = "
-                             r"true") as err:
+                             r"x the radius of the smallest cell it touches\); reduce run\.dt "
+                             r"or set run\.adaptive = true") as err:
         sim.run(200)
     assert err.value.step == sim.step_index + 1
     assert err.value.cell in set(sim.tissue.ids.tolist())

@@ -115,8 +115,11 @@ def resume(path, *, steps: int | None = None, registry: dict | None = None):
         import attrs
 
         scene = attrs.evolve(scene, run=attrs.evolve(scene.run, steps=int(steps)))
+    from ..scene import scene_to_toml
+
     writer = FrameWriter(path, scene.output.every, append_after=int(state["step"]),
-                         vertices=scene.output.vertices)
+                         vertices=scene.output.vertices,
+                         scene_text=scene_to_toml(scene) if steps is not None else None)
     Checkpointer(writer, scene.output.checkpoint_every)
     sim = Simulation(scene, seed=seed, registry=registry,
                      observers=[writer, writer.checkpointer])

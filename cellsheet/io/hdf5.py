@@ -38,7 +38,7 @@ class FrameWriter(Rule):
     needs = frozenset({"areas", "coordination"})
 
     def __init__(self, path, every: int, *, overwrite: bool = False, vertices: bool = False,
-                 append_after: int | None = None):
+                 append_after: int | None = None, scene_text: str | None = None):
         super().__init__()
         self.path = Path(path)
         self.every = int(every)
@@ -50,12 +50,13 @@ class FrameWriter(Rule):
         self.file: h5py.File | None = None
         self._last_step = -1
         if append_after is not None:
-            self._reopen(int(append_after))
+            self._reopen(int(append_after), scene_text)
         elif self.path.exists() and not overwrite:
             raise OutputError(f"output file exists: {self.path} (use --overwrite to replace it)")
 
-    def _reopen(self, step: int) -> None:
-        """Continue an existing file: drop every frame stored after ``step``."""
+    def _reopen(self, step: int, scene_text: str | None = None) -> None:
+        """Continue an existing file: drop every frame stored after ``step``; ``scene_text``
+        replaces the stored scene (a resume that runs to a new ``run.steps``)."""
         try:
             f = h5py.File(self.path, "a", libver="latest")
         except OSError:
@@ -75,6 +76,8 @@ class FrameWriter(Rule):
             f["frames/vertex_offset"].resize(k, axis=0)
             f["cells/vertex_count"].resize(rows, axis=0)
             f["vertices"].resize(v0, axis=0)
+        if scene_text is not None:
+            f.attrs["scene"] = scene_text
         f.swmr_mode = True
         self.file = f
         self._last_step = int(steps[k - 1]) if k else -1
