@@ -192,8 +192,8 @@ class NextToNeighbour(Division):
         return out
 
 
-def division_sim(placement):
-    sim = cellsheet.Simulation(scene(*EASY_DIVISION, "rules.division.enabled=false"),
+def division_sim(placement, *extra):
+    sim = cellsheet.Simulation(scene(*EASY_DIVISION, "rules.division.enabled=false", *extra),
                                rules=[placement])
     return sim
 
@@ -223,7 +223,9 @@ def test_builtin_daughter_keeps_half_the_vertex_distance_to_neighbours():
 
 
 def test_daughter_placed_near_a_neighbour_stays_finite():
-    sim = division_sim(NextToNeighbour(gap=0.2))
+    """0.2 µm from a neighbour the stiff repulsion throws the pair apart faster than the guard
+    allows for such small cells; with adaptive halving the run goes on, finite and sound."""
+    sim = division_sim(NextToNeighbour(gap=0.2), "run.adaptive=true")
     n0 = len(sim.tissue)
     run_checked(sim, 10)
     assert len(sim.tissue) > n0
@@ -289,7 +291,7 @@ def test_tissue_that_splits_into_islands():
     """Half the sheet is pulled away (without the pair attraction, which would hold it) until
     the alpha shape falls apart into two islands, each closed by its own ghosts."""
     pts, H = sheet(8, 6)
-    sim = at(pts, H, "rules.pair_potential.U1=0.0",
+    sim = at(pts, H, "rules.pair_potential.U1=0.0", "rules.pair_potential.U0=30.0",
              rules=[Tear(x_split=pts[:, 0].mean())])
     assert len(components(sim)) == 1
     check_simulation(sim)

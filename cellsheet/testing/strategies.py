@@ -225,7 +225,7 @@ OPTIONAL = ("propulsion", "pair_potential", "wall", "ou_noise", "alignment", "fr
 # parameter -> (low, high), all within the range where dt = 0.01 hr is stable
 VARIED = {
     ("propulsion", "kappa"): (0.5, 1.5),
-    ("pair_potential", "U0"): (15.0, 45.0),
+    ("pair_potential", "U0"): (100.0, 300.0),
     ("alignment", "beta"): (0.0, 0.3),
     ("front_bias", "D"): (0.0, 10.0),
     ("ou_noise", "sigma0"): (0.0, 8.0),

@@ -64,7 +64,7 @@ class PairPotential(Rule):
 
     @attrs.frozen
     class Params:
-        U0: float = param(30.0, unit="µm²/hr²", min=0.0, doc="repulsion strength U₀",
+        U0: float = param(200.0, unit="µm²/hr²", min=0.0, doc="repulsion strength U₀",
                           source="chosen (see docs/parameters.md)")
         U1: float = param(1.0, unit="1/hr²", min=0.0, doc="harmonic attraction constant U₁",
                           source="chosen (see docs/parameters.md)")

@@ -35,12 +35,12 @@ class OUNoise(Rule):
 
     @attrs.frozen
     class Params:
-        sigma0: float = param(6.0, unit="µm/hr^1.5", min=0.0, doc="noise amplitude σ₀",
+        sigma0: float = param(3.0, unit="µm/hr^1.5", min=0.0, doc="noise amplitude σ₀",
                               source="chosen (see docs/parameters.md)")
         rho0: float = param(1.0 / 7.1, unit="1/µm²", min=0.0, strict_min=True,
                             doc="characteristic density ρ₀",
                             source="chosen: 1/⟨Ā⟩(t=0), so σ_i = σ₀ at the initial density")
-        tau: float = param(0.2, unit="hr", min=0.0, strict_min=True,
+        tau: float = param(1.0, unit="hr", min=0.0, strict_min=True,
                            doc="correlation time τ of η", source="chosen")
         stationary_start: bool = param(True, doc="draw η(0) from the stationary law "
                                                  "N(0, 1/(2τ)) instead of starting at 0")
