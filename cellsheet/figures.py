@@ -198,6 +198,13 @@ def _plt():
 
 def _save(fig, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
+    title = fig._suptitle
+    if title is not None:  # wrap a long title to the figure's width instead of cutting it
+        import textwrap
+
+        chars = max(30, int(fig.get_figwidth() * 72 / (0.6 * title.get_fontsize())))
+        title.set_text(textwrap.fill(title.get_text(), chars))
+        fig.tight_layout()
     fig.savefig(path, dpi=DPI)
     _plt().close(fig)
     return path
