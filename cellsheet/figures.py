@@ -204,7 +204,8 @@ def _save(fig, path: Path) -> Path:
 
         chars = max(30, int(fig.get_figwidth() * 72 / (0.6 * title.get_fontsize())))
         title.set_text(textwrap.fill(title.get_text(), chars))
-        fig.tight_layout()
+        if fig.get_layout_engine() is None:  # constrained layouts re-flow by themselves
+            fig.tight_layout()
     fig.savefig(path, dpi=DPI)
     _plt().close(fig)
     return path
