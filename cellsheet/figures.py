@@ -246,6 +246,14 @@ def _map_extent(rd: RunData, snaps) -> float:
     return max(float(s.position[:, 0].max()) for s in snaps) + 4.0 if snaps else rd.x_max
 
 
+def _map_grid(rd: RunData, times: list, columns: int, **grid):
+    """The snapshots at ``times`` and a grid of strip panels, one row per time."""
+    snaps = [rd.maps[t] for t in times]
+    x_max = _map_extent(rd, snaps)
+    fig, axes = _strip_grid(len(times), columns, rd.height, x_max - rd.x_min, **grid)
+    return times, snaps, x_max, fig, axes
+
+
 # -- Fig. 2 --------------------------------------------------------------------------------
 def fig2_tessellations(cond: Condition, rd: RunData, out: Path) -> Path | None:
     from matplotlib.colors import Normalize
@@ -254,10 +262,7 @@ def fig2_tessellations(cond: Condition, rd: RunData, out: Path) -> Path | None:
 
     if not rd.maps:
         return None
-    times = list(rd.maps)
-    snaps = [rd.maps[t] for t in times]
-    x_max = _map_extent(rd, snaps)
-    fig, axes = _strip_grid(len(times), 2, rd.height, x_max - rd.x_min)
+    times, snaps, x_max, fig, axes = _map_grid(rd, list(rd.maps), 2)
     areas = np.concatenate([s.area for s in snaps])
     a_norm = Normalize(0.0, float(np.percentile(areas, 99.5)))
     g_norm = Normalize(0.0, 1.0)
@@ -325,10 +330,7 @@ def fig3_fields(cond: Condition, rd: RunData, out: Path) -> Path | None:
 
     if not rd.maps:
         return None
-    times = list(rd.maps)
-    snaps = [rd.maps[t] for t in times]
-    x_max = _map_extent(rd, snaps)
-    fig, axes = _strip_grid(len(times), 2, rd.height, x_max - rd.x_min)
+    times, snaps, x_max, fig, axes = _map_grid(rd, list(rd.maps), 2)
     for col, kind in enumerate(("velocity", "motility")):
         fields = [vector_field(s, kind) for s in snaps]
         mags = np.concatenate([f.magnitude for f in fields])
@@ -491,10 +493,7 @@ def fig5_defect_maps(cond: Condition, rd: RunData, out: Path) -> Path | None:
         return None
     times = list(rd.maps)
     times = [times[0], times[-1]] if len(times) > 1 else times
-    snaps = [rd.maps[t] for t in times]
-    x_max = _map_extent(rd, snaps)
-    fig, axes = _strip_grid(len(times), 1, rd.height, x_max - rd.x_min, panel_w=9.0,
-                            extra_w=2.0)
+    times, snaps, x_max, fig, axes = _map_grid(rd, times, 1, panel_w=9.0, extra_w=2.0)
     for ax, s in zip(axes[:, 0], snaps):
         add_tessellation(ax, s.polygon_list(), colors=_charge_colours(s.charge),
                          height=s.height, linewidth=0.15)
