@@ -165,6 +165,10 @@ class Geometry:
         kl, kr = key_left[ol], key_right[orr]
         # Every interior edge is in both lists exactly once; keep those (hull edges of the
         # extended set never touch an original cell when the margin is adequate).
+        if len(kl) == len(kr) and np.array_equal(kl, kr):  # every star closed: the usual case
+            src, dst = kl // k, kl % k
+            length = np.hypot(*(cc[t[ol]] - cc[t[orr]]).T)
+            return src, dst, length
         both = np.intersect1d(kl, kr, assume_unique=True)
         if len(both) < len(kl):  # an edge with a triangle on one side only: an open cell
             lone = np.setdiff1d(kl, both, assume_unique=True)[0] // k
