@@ -39,6 +39,7 @@ from .analysis import (PERIPHERAL_AREA, Snapshot, border_speed, ensemble_stats,
 from .analysis.snapshot import run_boundary
 from .errors import OutputError
 from .io import open_run
+from .scene import dotted_items
 
 PROFILE_TIMES = (20.0, 40.0, 60.0, 80.0, 100.0)
 MAP_TIMES = (20.0, 60.0, 100.0)
@@ -530,17 +531,6 @@ def fig5_profiles(fam: Family, data: dict, out: Path) -> Path:
 
 
 # -- the κ = 0 ablation --------------------------------------------------------------------
-def _leaves(d: dict, prefix="") -> dict:
-    out = {}
-    for k, v in d.items():
-        key = f"{prefix}{k}"
-        if isinstance(v, dict):
-            out.update(_leaves(v, key + "."))
-        else:
-            out[key] = v
-    return out
-
-
 def kappa(scene: dict) -> float:
     """κ of a stored scene: 0 when the propulsion rule is absent or switched off."""
     p = scene.get("rules", {}).get("propulsion")
@@ -551,7 +541,7 @@ def kappa(scene: dict) -> float:
 
 def _distance(a: dict, b: dict) -> int:
     skip = ("run.seed", "output.path")
-    la, lb = _leaves(a), _leaves(b)
+    la, lb = dotted_items(a), dotted_items(b)
     keys = {k for k in set(la) | set(lb)
             if k not in skip and not k.startswith("rules.propulsion.")}
     return sum(1 for k in keys if la.get(k) != lb.get(k))

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import cellsheet
-from cellsheet.scene import scene_to_dict
+from cellsheet.scene import dotted_items, scene_to_dict
 
 ROOT = Path(__file__).resolve().parents[1]
 REFERENCE = ROOT / "examples" / "hexanematic.toml"
@@ -28,17 +28,6 @@ EXPECTED = {
 }
 
 
-def flatten(d: dict, prefix: str = "") -> dict:
-    out = {}
-    for k, v in d.items():
-        key = f"{prefix}{k}"
-        if isinstance(v, dict):
-            out.update(flatten(v, key + "."))
-        else:
-            out[key] = v
-    return out
-
-
 def load(name: str, *overrides):
     path = REFERENCE if name == "reference" else ABLATIONS / f"{name}.toml"
     return cellsheet.load_scene(path, list(overrides))
@@ -54,8 +43,8 @@ def test_the_four_ablations_exist():
 
 @pytest.mark.parametrize("name", list(EXPECTED))
 def test_ablation_differs_from_the_reference_exactly_as_intended(name):
-    ref = flatten(scene_to_dict(load("reference")))
-    abl = flatten(scene_to_dict(load(name)))
+    ref = dotted_items(scene_to_dict(load("reference")))
+    abl = dotted_items(scene_to_dict(load(name)))
     assert set(abl) == set(ref)  # no rule or key added or lost
     diff = {k: abl[k] for k in ref if ref[k] != abl[k]}
     assert diff == EXPECTED[name]

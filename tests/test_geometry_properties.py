@@ -32,6 +32,19 @@ from conftest import (DIVISION, DYNAMICS, NOISE, PROPERTY, lattice, make_sim, ma
 # -- configurations -------------------------------------------------------------------------
 
 
+def spread_points(rng, n: int, width: float, H: float) -> np.ndarray:
+    """Up to ``n`` uniform points in [0.5, 0.5 + width) x [0, H), no two closer than 0.4 µm
+    (minimum image in y)."""
+    pts = []
+    for _ in range(40 * n):
+        p = np.array([rng.uniform(0.5, 0.5 + width), rng.uniform(0.0, H)])
+        if all(np.hypot(*min_image(p - q, H)) > 0.4 for q in pts):
+            pts.append(p)
+        if len(pts) == n:
+            break
+    return np.array(pts)
+
+
 @st.composite
 def hex_configs(draw):
     cols = draw(st.integers(3, 9))
@@ -68,15 +81,7 @@ def random_configs(draw):
     width = n / (H * density)
     seed = draw(st.integers(0, 2**32 - 1))
     rng = np.random.default_rng(seed)
-    pts = []
-    for _ in range(40 * n):
-        p = np.array([rng.uniform(0.5, 0.5 + width), rng.uniform(0.0, H)])
-        if all(np.hypot(*min_image(p - q, H)) > 0.4 for q in pts):
-            pts.append(p)
-        if len(pts) == n:
-            break
-    pts = np.array(pts)
-    return pts, H
+    return spread_points(rng, n, width, H), H
 
 
 @st.composite
@@ -359,14 +364,7 @@ def sparse_configs(draw):
     density = draw(st.floats(0.005, 0.15))
     width = max(n / (H * density), 0.5)
     rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
-    pts = []
-    for _ in range(40 * n):
-        p = np.array([rng.uniform(0.5, 0.5 + width), rng.uniform(0.0, H)])
-        if all(np.hypot(*min_image(p - q, H)) > 0.4 for q in pts):
-            pts.append(p)
-        if len(pts) == n:
-            break
-    return np.array(pts), H
+    return spread_points(rng, n, width, H), H
 
 
 @PROPERTY

@@ -117,6 +117,18 @@ def parse_override(text: str) -> tuple[list[str], Any]:
     return key.split("."), value
 
 
+def dotted_items(table: dict, prefix: str = "") -> dict:
+    """A nested table as ``{"a.b.c": value}`` (the inverse of how ``--set`` keys nest)."""
+    out = {}
+    for key, value in table.items():
+        dotted = f"{prefix}{key}"
+        if isinstance(value, dict):
+            out.update(dotted_items(value, dotted + "."))
+        else:
+            out[dotted] = value
+    return out
+
+
 def apply_overrides(data: dict, overrides: Iterable[str], locator: _Locator | None = None
                     ) -> dict:
     for text in overrides:
