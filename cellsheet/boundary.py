@@ -14,7 +14,8 @@ import attrs
 import numpy as np
 import shapely
 
-from .geometry.triangulation import circumcenters, delaunay
+from .geometry import kernels
+from .geometry.triangulation import circumcenters, delaunay_adjacency
 
 
 @attrs.frozen
@@ -24,6 +25,23 @@ class Ghosts:
     points: np.ndarray  # (G, 2)
     front: np.ndarray  # (G,) bool
     segments: np.ndarray  # (E, 2, 2) oriented boundary edges of the alpha shape (extended strip)
+    mesh: "CellMesh | None" = attrs.field(default=None, eq=False, repr=False)
+
+
+@attrs.frozen(eq=False)
+class CellMesh:
+    """Delaunay triangulation of the cells, their periodic images and four far frame corners.
+
+    The frame encloses every ghost, so the ghosts can be inserted into this triangulation
+    instead of triangulating everything again. It changes no triangle that matters: a
+    triangle of circumradius <= alpha_radius has an empty circle with or without points that
+    far away, and a cell enclosed by ghosts never reaches them (one that does is open)."""
+
+    points: np.ndarray  # (K, 2): cells, their images, then the frame
+    source: np.ndarray  # (K,) cell of each point, -1 for the frame
+    triangles: np.ndarray  # (M, 3) counter-clockwise
+    neighbours: np.ndarray  # (M, 3) triangle opposite each corner, -1 on the hull
+    frame: tuple  # (first, end) rows of the frame corners
 
 
 @attrs.define
@@ -37,6 +55,15 @@ class Boundary:
     ghost_spacing: float = 2.0
     wall_zone: float = 2.0
     backend: str = "auto"
+    tessellation: str = "insert"  # "insert" ghosts into the cells' mesh, or "rebuild" it all
+
+    @classmethod
+    def from_scene(cls, scene, height: float) -> "Boundary":
+        """The boundary a scene describes, for a strip of ``height``."""
+        b = scene.boundary
+        return cls(height=height, x_min=scene.domain.x_min, alpha_radius=b.alpha_radius,
+                   r_offset=b.r_offset, ghost_spacing=b.ghost_spacing, wall_zone=b.wall_zone,
+                   backend=b.triangulator, tessellation=b.tessellation)
 
     @property
     def margin(self) -> float:
@@ -71,23 +98,33 @@ class Boundary:
         """Boundary of the alpha shape of the periodic extension of ``points``:
         (oriented boundary edges as segments (E, 2, 2) with the tissue on their left,
         points that belong to no alpha triangle (K, 2))."""
-        ext, _ = self.periodic_images(points)
-        kept = np.empty((0, 3), dtype=np.int64)
-        if len(ext) >= 3:
-            tris = delaunay(ext, self.backend)
-            if len(tris):
-                _, radius = circumcenters(ext, tris)
-                kept = tris[radius <= self.alpha_radius]
-        covered = np.zeros(len(ext), dtype=bool)
-        covered[kept.ravel()] = True
-        bnd = np.empty((0, 2), dtype=np.int64)
-        if len(kept):
-            edges = np.concatenate([kept[:, [0, 1]], kept[:, [1, 2]], kept[:, [2, 0]]])
-            lo = np.minimum(edges[:, 0], edges[:, 1])
-            hi = np.maximum(edges[:, 0], edges[:, 1])
-            _, inv, cnt = np.unique(lo * len(ext) + hi, return_inverse=True, return_counts=True)
-            bnd = edges[cnt[inv] == 1]
-        return ext[bnd], ext[~covered]
+        mesh, bnd, covered = self._alpha_complex(points)
+        return mesh.points[bnd], mesh.points[~covered]
+
+    def cell_mesh(self, points: np.ndarray) -> CellMesh:
+        """Delaunay triangulation of the cells, their images and a far frame."""
+        ext, src = self.periodic_images(points)
+        reach = 2.0 * (2.0 * self.alpha_radius + self.r_offset + self.ghost_spacing) + 10.0
+        if len(ext):
+            lo, hi = ext.min(axis=0), ext.max(axis=0)
+        else:
+            lo = hi = np.zeros(2)
+        centre = 0.5 * (lo + hi)
+        half = 0.5 * float(np.max(hi - lo)) + reach
+        frame = centre + half * np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
+        k = len(ext)
+        pts = np.concatenate([ext, frame])
+        tris, nbr = delaunay_adjacency(pts, self.backend)
+        return CellMesh(pts, np.concatenate([src, np.full(4, -1)]), tris, nbr, (k, k + 4))
+
+    def _alpha_complex(self, points: np.ndarray):
+        """(cells' mesh, boundary edges as index pairs (E, 2), covered mask)."""
+        mesh = self.cell_mesh(points)
+        _, radius = circumcenters(mesh.points, mesh.triangles)
+        bnd, covered = kernels.alpha_boundary(mesh.triangles, mesh.neighbours, radius,
+                                              float(self.alpha_radius), len(mesh.points))
+        covered[mesh.frame[0]:mesh.frame[1]] = True  # the frame is not a lone cell
+        return mesh, bnd, covered
 
     def alpha_shape(self, points: np.ndarray):
         """The alpha shape as a shapely geometry (for figures; not used by the dynamics)."""
@@ -108,11 +145,12 @@ class Boundary:
         the boundary (concave corners, narrow gaps) or inside the diametral circle of a
         boundary edge are dropped. Every choice depends only on the shape itself, so the
         ghosts move with the sheet under translations and mirror images."""
-        segments, lonely = self.alpha_edges(points)
+        mesh, bnd, covered = self._alpha_complex(points)
+        segments, lonely = mesh.points[bnd], mesh.points[~covered]
         r, h = self.r_offset, self.ghost_spacing
         k_grid = 4 * max(1, int(np.ceil(2 * np.pi * r / h / 4)))  # angular grid, a multiple of 4
         step = 2 * np.pi / k_grid
-        cand = [_edge_ghosts(segments, r, h), _corner_ghosts(segments, r, step)]
+        cand = [_edge_ghosts(segments, r, h), _corner_ghosts(segments, bnd, r, step)]
         if len(lonely):
             ang = np.arange(k_grid) * step
             ring = r * np.column_stack([np.cos(ang), np.sin(ang)])
@@ -122,7 +160,7 @@ class Boundary:
         g = g[~_too_close(g, segments, lonely, r)]
         g = _clear_edges(g, segments)
         front = g[:, 0] > self.x_min + self.wall_zone
-        return Ghosts(g, front, segments)
+        return Ghosts(g, front, segments, mesh)
 
 
 def _edge_ghosts(seg: np.ndarray, r: float, h: float) -> np.ndarray:
@@ -139,19 +177,16 @@ def _edge_ghosts(seg: np.ndarray, r: float, h: float) -> np.ndarray:
     return seg[edge, 0] + t[:, None] * d[edge] + r * normal[edge]
 
 
-def _corner_ghosts(seg: np.ndarray, r: float, step: float) -> np.ndarray:
+def _corner_ghosts(seg: np.ndarray, vertex: np.ndarray, r: float, step: float) -> np.ndarray:
     """Points on the offset arc around each convex corner, at angles k*step.
 
     At a boundary vertex each outgoing edge pairs with the first incident boundary edge met
     clockwise from it; the exterior wedge between them carries an arc where it exceeds a
-    half turn."""
+    half turn. ``vertex`` (E, 2) names the points each edge joins."""
     if len(seg) == 0:
         return np.empty((0, 2))
-    keys = np.concatenate([seg[:, 0], seg[:, 1]])
-    _, vid = np.unique(keys, axis=0, return_inverse=True)
-    vid = vid.ravel()
     e = len(seg)
-    start, end = vid[:e], vid[e:]
+    start, end = vertex[:, 0], vertex[:, 1]
     d = seg[:, 1] - seg[:, 0]
     th_out = np.arctan2(d[:, 1], d[:, 0])  # direction of each edge leaving its start
     th_back = np.arctan2(-d[:, 1], -d[:, 0])  # direction from an edge's end back to its start

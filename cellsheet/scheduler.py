@@ -42,11 +42,7 @@ class Simulation:
         self.profiling = False
 
         positions, height = self._initial_positions(np.random.default_rng(init_seq))
-        b = scene.boundary
-        self.boundary = Boundary(height=height, x_min=scene.domain.x_min,
-                                 alpha_radius=b.alpha_radius, r_offset=b.r_offset,
-                                 ghost_spacing=b.ghost_spacing, wall_zone=b.wall_zone,
-                                 backend=b.triangulator)
+        self.boundary = Boundary.from_scene(scene, height)
         self.tissue = Tissue(positions)
         self._geometry: Geometry | None = None
         self._geometry_version = -1

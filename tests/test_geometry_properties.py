@@ -419,3 +419,42 @@ def test_short_run_with_divisions_keeps_invariants(seed):
         assert np.all(np.isfinite(t.position))
     assert len(t) > 2 * n0, "divisions (beyond the first round) must actually happen"
     assert sorted(seen) == list(range(t.next_id)), "ids are dense and never reused"
+
+
+# -- ghosts inserted into the cells' mesh against a triangulation from scratch ---------------
+def _products(geo):
+    nb = geo.neighbours
+    # a pair can touch twice (across the seam and directly): order by separation too
+    order = np.lexsort((np.round(nb.separation[:, 1], 6), np.round(nb.separation[:, 0], 6),
+                        nb.j, nb.i))
+    return (geo.areas, geo.centroids, geo.front_ghosts,
+            np.column_stack([nb.i, nb.j])[order], nb.separation[order], nb.edge_length[order])
+
+
+@PROPERTY
+@given(configs)
+def test_inserted_ghosts_give_the_tessellation_from_scratch(cfg):
+    pts, H = cfg
+    fast = Geometry(pts, Boundary(height=H, tessellation="insert"))
+    slow = Geometry(pts, Boundary(height=H, tessellation="rebuild"))
+    a, b = _products(fast), _products(slow)
+    np.testing.assert_allclose(a[0], b[0], rtol=0, atol=1e-9)  # areas
+    np.testing.assert_allclose(a[1], b[1], rtol=0, atol=1e-9)  # centroids
+    np.testing.assert_allclose(a[2], b[2], rtol=0, atol=1e-9)  # front bias g_i
+    # contacts of cocircular points (square lattice) may be listed on either diagonal with
+    # a zero-length edge: compare the contacts that have a real edge
+    real_a, real_b = a[5] > 1e-7, b[5] > 1e-7
+    np.testing.assert_array_equal(a[3][real_a], b[3][real_b])
+    np.testing.assert_allclose(a[4][real_a], b[4][real_b], atol=1e-9)
+
+
+def test_insertion_is_used_on_a_real_sheet_and_matches_from_scratch():
+    sim = make_sim(steps=30)
+    sim.run(30)
+    pts, b = sim.tissue.position, sim.boundary
+    fast = Geometry(pts, b)
+    slow = Geometry(pts, Boundary(height=b.height, tessellation="rebuild"))
+    a, s = _products(fast), _products(slow)
+    assert fast.inserted and not slow.inserted
+    np.testing.assert_allclose(a[0], s[0], rtol=0, atol=1e-10)
+    np.testing.assert_array_equal(a[3], s[3])

@@ -45,10 +45,7 @@ def boundary_from_scene(scene) -> Boundary:
     ini = scene.initial
     spacing = np.sqrt(2.0 * ini.mean_area / np.sqrt(3.0))
     height = scene.domain.height or ini.rows * spacing
-    b = scene.boundary
-    return Boundary(height=height, x_min=scene.domain.x_min, alpha_radius=b.alpha_radius,
-                    r_offset=b.r_offset, ghost_spacing=b.ghost_spacing, wall_zone=b.wall_zone,
-                    backend=b.triangulator)
+    return Boundary.from_scene(scene, height)
 
 
 @pytest.fixture(scope="module")

@@ -28,6 +28,8 @@ def run_boundary(run) -> Boundary:
     kw = {k: b[k] for k in ("alpha_radius", "r_offset", "ghost_spacing", "wall_zone") if k in b}
     if "triangulator" in b:
         kw["backend"] = b["triangulator"]
+    if "tessellation" in b:
+        kw["tessellation"] = b["tessellation"]
     return Boundary(height=float(attrs["height"]), x_min=float(attrs["x_min"]), **kw)
 
 

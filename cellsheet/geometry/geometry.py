@@ -28,7 +28,8 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from ..boundary import Boundary, Ghosts
 from ..errors import NumericalInstabilityError
-from .triangulation import circumcenters, delaunay
+from . import kernels
+from .triangulation import circumcenters, delaunay_adjacency
 
 PRODUCTS = ("areas", "neighbours", "coordination", "centroids", "vertices", "front_ghosts",
             "polygons", "ghosts")
@@ -56,6 +57,7 @@ class Geometry:
         self.ids = np.arange(self.n) if ids is None else np.asarray(ids)  # for error messages
         self.step = step
         self.computed: list[str] = []  # which products were built, in order (for tests/profiles)
+        self.inserted = False  # ghosts went into the cells' mesh (False: triangulated again)
 
     def _mark(self, name: str) -> None:
         self.computed.append(name)
@@ -68,27 +70,53 @@ class Geometry:
 
     @cached_property
     def _mesh(self):
-        """Extended point set, owners, triangles and circumcentres."""
+        """Extended point set, owners, triangles, their adjacency and circumcentres.
+
+        Points: the cells' mesh (cells, their images, the frame), then the ghosts and their
+        images, which are inserted into a copy of it (or, with ``tessellation = "rebuild"``
+        or when round-off upsets an insertion, everything is triangulated again)."""
         self._mark("triangulation")
         b = self.boundary
         g = self.ghosts
-        pts = np.concatenate([self.positions, g.points])
-        ext, src = b.periodic_images(pts)
-        n = self.n
-        owner = np.where(src < n, src, -1)  # real cell index, or -1 for ghosts
-        ghost_index = np.where(src >= n, src - n, -1)
-        tris = delaunay(ext, b.backend)
-        present = np.zeros(len(ext), dtype=bool)
-        present[tris.ravel()] = True
-        if n and not present[:n].all():
-            self._lost(np.flatnonzero(~present[:n]))
+        mesh = g.mesh if g.mesh is not None else b.cell_mesh(self.positions)
+        gext, gsrc = b.periodic_images(g.points)
+        k = len(mesh.points)
+        ext = np.concatenate([mesh.points, gext])
+        owner = np.concatenate([mesh.source, np.full(len(gext), -1)])
+        ghost_index = np.concatenate([np.full(k, -1), gsrc])
+        m = len(mesh.triangles)
+        made = -1
+        if b.tessellation == "insert" and m:
+            tris = np.empty((m + 2 * len(gext), 3), dtype=np.int64)
+            nbr = np.empty_like(tris)
+            tris[:m], nbr[:m] = mesh.triangles, mesh.neighbours
+            made = kernels.insert_points(ext, tris, nbr, m, k)
+            self.inserted = made >= 0
+        if made >= 0:
+            tris, nbr = tris[:made], nbr[:made]
+        else:
+            tris, nbr = delaunay_adjacency(ext, b.backend)
         cc, _ = circumcenters(ext, tris)
-        return ext, owner, ghost_index, tris, cc
+        return ext, owner, ghost_index, tris, nbr, cc, mesh.frame
 
-    def _lost(self, rows: np.ndarray) -> None:
+    @cached_property
+    def _cells(self):
+        """One compiled pass over the triangles: per-cell sums and the directed edges."""
+        ext, _, _, tris, nbr, cc, frame = self._mesh
+        (area, mom, far, far_t, src, dst, left, length, open_cell,
+         lost) = kernels.voronoi_cells(ext, tris, nbr, cc, self.n, frame[0], frame[1])
+        if lost >= 0:
+            self._lost(lost)
+        if open_cell >= 0:
+            raise NumericalInstabilityError(
+                "cell is on the hull of the tessellation (its Voronoi region is open): the "
+                "ghosts do not enclose it; check boundary.r_offset and ghost_spacing",
+                step=self.step, cell=int(self.ids[open_cell]))
+        return area, mom, far, far_t, (src, dst, length)
+
+    def _lost(self, k: int) -> None:
         """A cell in no Delaunay triangle has no Voronoi region: it coincides with another
         point (or the whole set is degenerate). Fail clearly instead of giving it area 0."""
-        k = int(rows[0])
         d = np.hypot(*(self.positions - self.positions[k]).T)
         d[k] = np.inf
         other = int(np.argmin(d)) if self.n > 1 else None
@@ -99,94 +127,38 @@ class Geometry:
 
     @cached_property
     def _corners(self):
-        """One row per (triangle, corner) whose corner is an original real cell:
-        cell p, next vertex q, previous vertex r (counter-clockwise), triangle t."""
-        ext, owner, _, tris, _ = self._mesh
-        n = self.n
+        """One row per (triangle, corner) whose corner is an original real cell, grouped by
+        cell: cell p and triangle t (for the polygons)."""
+        _, _, _, tris, _, _, _ = self._mesh
         t = np.repeat(np.arange(len(tris)), 3)
-        k = np.tile(np.arange(3), len(tris))
-        p = tris[t, k]
-        q = tris[t, (k + 1) % 3]
-        r = tris[t, (k + 2) % 3]
-        sel = np.flatnonzero(p < n)
-        sel = sel[np.argsort(p[sel], kind="stable")]  # grouped by cell: reductions use reduceat
-        return p[sel], q[sel], r[sel], t[sel]
-
-    @cached_property
-    def _groups(self) -> np.ndarray:
-        """Start of each cell's run of corners (every cell has one once the mesh is valid)."""
-        p = self._corners[0]
-        return np.flatnonzero(np.r_[True, p[1:] != p[:-1]])
+        p = tris.ravel()
+        sel = np.flatnonzero(p < self.n)
+        sel = sel[np.argsort(p[sel], kind="stable")]
+        return p[sel], t[sel]
 
     # -- products ----------------------------------------------------------------------
     @cached_property
-    def _pieces(self):
-        """Signed areas and first moments of the two sub-triangles each corner adds to its
-        cell: (p, mid(p,q), c) and (p, c, mid(p,r)). Summed over a cell they give the exact
-        polygon area and centroid, obtuse triangles included."""
-        ext, _, _, _, cc = self._mesh
-        p, q, r, t = self._corners
-        xp = ext[p]
-        c = cc[t] - xp
-        mq = 0.5 * (ext[q] - xp)
-        mr = 0.5 * (ext[r] - xp)
-        a1 = 0.5 * (mq[:, 0] * c[:, 1] - mq[:, 1] * c[:, 0])
-        a2 = 0.5 * (c[:, 0] * mr[:, 1] - c[:, 1] * mr[:, 0])
-        m1 = a1[:, None] * (mq + c) / 3.0  # moments relative to the particle
-        m2 = a2[:, None] * (c + mr) / 3.0
-        return a1 + a2, m1 + m2
-
-    @cached_property
     def areas(self) -> np.ndarray:
         self._mark("areas")
-        a, _ = self._pieces
-        p = self._corners[0]
-        return np.bincount(p, weights=a, minlength=self.n)
+        return self._cells[0]
 
     @cached_property
     def centroids(self) -> np.ndarray:
         self._mark("centroids")
-        _, m = self._pieces
-        p = self._corners[0]
         with np.errstate(divide="ignore", invalid="ignore"):
-            rel = sum_per_cell(p, m, self.n) / self.areas[:, None]
+            rel = self._cells[1] / self.areas[:, None]
         return self.positions + rel
 
     @cached_property
     def _edges(self):
-        """Directed Delaunay edges p -> w of original cells with their dual edge length."""
-        ext, _, _, _, cc = self._mesh
-        p, q, r, t = self._corners
-        k = len(ext)
-        key_left = p * k + q  # triangle t lies left of p -> q
-        key_right = p * k + r  # triangle t lies right of p -> r
-        ol = np.argsort(key_left, kind="stable")
-        orr = np.argsort(key_right, kind="stable")
-        kl, kr = key_left[ol], key_right[orr]
-        # Every interior edge is in both lists exactly once; keep those (hull edges of the
-        # extended set never touch an original cell when the margin is adequate).
-        if len(kl) == len(kr) and np.array_equal(kl, kr):  # every star closed: the usual case
-            src, dst = kl // k, kl % k
-            length = np.hypot(*(cc[t[ol]] - cc[t[orr]]).T)
-            return src, dst, length
-        both = np.intersect1d(kl, kr, assume_unique=True)
-        if len(both) < len(kl):  # an edge with a triangle on one side only: an open cell
-            lone = np.setdiff1d(kl, both, assume_unique=True)[0] // k
-            raise NumericalInstabilityError(
-                "cell is on the hull of the tessellation (its Voronoi region is open): the "
-                "ghosts do not enclose it; check boundary.r_offset and ghost_spacing",
-                step=self.step, cell=int(self.ids[lone]))
-        il = ol[np.searchsorted(kl, both)]
-        ir = orr[np.searchsorted(kr, both)]
-        src = both // k
-        dst = both % k
-        length = np.hypot(*(cc[t[il]] - cc[t[ir]]).T)
-        return src, dst, length
+        """Directed Delaunay edges p -> w of original cells with their dual edge length,
+        grouped by cell."""
+        return self._cells[4]
 
     @cached_property
     def neighbours(self) -> "Neighbours":
         self._mark("neighbours")
-        ext, owner, _, _, _ = self._mesh
+        ext, owner, _, _, _, _, _ = self._mesh
         src, dst, length = self._edges
         sel = (owner[dst] >= 0) & (length > DEGENERATE_EDGE)
         i, w = src[sel], dst[sel]
@@ -202,25 +174,18 @@ class Geometry:
     def vertices(self) -> "FurthestVertex":
         """Furthest Voronoi vertex of each cell (the division axis)."""
         self._mark("vertices")
-        ext, _, _, _, cc = self._mesh
-        p, _, _, t = self._corners
-        d = np.hypot(*(cc[t] - ext[p]).T)
-        starts = self._groups
-        best = np.maximum.reduceat(d, starts)
-        is_best = d == np.repeat(best, np.diff(np.r_[starts, len(d)]))
-        idx = np.flatnonzero(is_best)
-        rows = idx[np.r_[True, p[idx][1:] != p[idx][:-1]]]  # first furthest corner per cell
+        _, _, _, _, _, cc, _ = self._mesh
+        _, _, far, far_t, _ = self._cells
         point = np.full((self.n, 2), np.nan)
-        dist = np.zeros(self.n)
-        point[p[rows]] = cc[t[rows]]
-        dist[p[rows]] = d[rows]
-        return FurthestVertex(point=point, distance=dist)
+        ok = far_t >= 0
+        point[ok] = cc[far_t[ok]]
+        return FurthestVertex(point=point, distance=np.where(ok, far, 0.0))
 
     @cached_property
     def front_ghosts(self) -> np.ndarray:
         """g_i (N, 2): unit vector of the summed centroid -> front-ghost vectors, else 0."""
         self._mark("front_ghosts")
-        ext, owner, ghost_index, _, _ = self._mesh
+        ext, owner, ghost_index, _, _, _, _ = self._mesh
         src, dst, length = self._edges
         gi = ghost_index[dst]
         sel = (gi >= 0) & (length > DEGENERATE_EDGE)
@@ -238,8 +203,9 @@ class Geometry:
     def polygons(self) -> "Polygons":
         """Each cell's Voronoi polygon, vertices counter-clockwise around the particle."""
         self._mark("polygons")
-        ext, _, _, _, cc = self._mesh
-        p, _, _, t = self._corners
+        self._cells  # fails clearly on lost or open cells
+        ext, _, _, _, _, cc, _ = self._mesh
+        p, t = self._corners
         rel = cc[t] - ext[p]
         ang = np.arctan2(rel[:, 1], rel[:, 0])
         order = np.lexsort((ang, p))

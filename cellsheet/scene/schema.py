@@ -63,6 +63,11 @@ class BoundaryConfig:
                              doc="ghosts with x <= x_min + wall_zone are rear (wall) ghosts")
     triangulator: str = param("auto", choices=("auto", "triangle", "qhull"),
                               doc="Delaunay backend")
+    tessellation: str = param("insert", choices=("insert", "rebuild"),
+                              doc="insert: the ghosts are inserted into the cells' Delaunay "
+                                  "triangulation (one triangulation per step); rebuild: cells "
+                                  "and ghosts are triangulated again from scratch. Same "
+                                  "tessellation to round-off")
 
 
 @attrs.frozen

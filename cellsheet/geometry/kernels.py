@@ -1,0 +1,327 @@
+"""Compiled loops over a Delaunay triangulation with its triangle adjacency.
+
+Every Voronoi product of a cell is a sum over the Delaunay triangles around it, and every
+Delaunay edge p -> q of a counter-clockwise triangle has exactly one other triangle across it
+(the neighbour opposite the third corner). One pass over the triangles therefore gives areas,
+centroids, furthest vertices and the directed neighbour edges with their dual lengths, with no
+sorting or set operations. The loops are compiled with numba (cached on disk, so only the
+first run of a new installation pays the compilation).
+
+Conventions: triangles (M, 3) counter-clockwise; ``nbr[t, k]`` is the triangle opposite corner
+k of triangle t (-1 on the hull), as Triangle and Qhull both report it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def circumcentres(pts, tris):
+    """Circumcentres (M, 2) and circumradii (M,), each computed relative to the corner
+    opposite the longest edge: its two edge vectors are the short ones, so the cross product
+    keeps its digits even for slivers whose other corners nearly coincide."""
+    m = tris.shape[0]
+    cc = np.empty((m, 2))
+    rad = np.empty(m)
+    for t in range(m):
+        best = 0
+        longest = -1.0
+        for k in range(3):  # edge opposite corner k joins corners k+1 and k+2
+            b = tris[t, (k + 1) % 3]
+            c = tris[t, (k + 2) % 3]
+            dx = pts[c, 0] - pts[b, 0]
+            dy = pts[c, 1] - pts[b, 1]
+            ln = dx * dx + dy * dy
+            if ln > longest:
+                longest = ln
+                best = k
+        a = tris[t, best]
+        b = tris[t, (best + 1) % 3]
+        c = tris[t, (best + 2) % 3]
+        abx = pts[b, 0] - pts[a, 0]
+        aby = pts[b, 1] - pts[a, 1]
+        acx = pts[c, 0] - pts[a, 0]
+        acy = pts[c, 1] - pts[a, 1]
+        d = 2.0 * (abx * acy - aby * acx)
+        ab2 = abx * abx + aby * aby
+        ac2 = acx * acx + acy * acy
+        if d == 0.0:
+            ux = np.inf
+            uy = np.inf
+        else:
+            ux = (acy * ab2 - aby * ac2) / d
+            uy = (abx * ac2 - acx * ab2) / d
+        cc[t, 0] = pts[a, 0] + ux
+        cc[t, 1] = pts[a, 1] + uy
+        rad[t] = np.sqrt(ux * ux + uy * uy)
+    return cc, rad
+
+
+@njit(cache=True)
+def voronoi_cells(pts, tris, nbr, cc, n, frame0, frame1):
+    """Per-cell products for the first ``n`` points (rows frame0:frame1 are a far frame: a
+    cell that reaches it is open, like one on the hull).
+
+    Returns (areas (n,), moments (n, 2) about the particle, furthest vertex distance (n,) and
+    triangle (n,), edge arrays grouped by source cell: src, dst, left triangle, length,
+    the first cell with an open star (-1 if none), the first cell in no triangle (-1)).
+
+    Each corner (t, k) of a cell p adds the two sub-triangles (p, mid(p,q), c_t) and
+    (p, c_t, mid(p,r)) with q, r the next and previous corners: summed over the star they give
+    the exact polygon area and first moment, obtuse triangles included."""
+    m = tris.shape[0]
+    area = np.zeros(n)
+    mom = np.zeros((n, 2))
+    far = np.full(n, -1.0)
+    far_t = np.full(n, -1, dtype=np.int64)
+    count = np.zeros(n + 1, dtype=np.int64)
+    open_cell = -1
+    for t in range(m):
+        for k in range(3):
+            p = tris[t, k]
+            if p >= n:
+                continue
+            count[p + 1] += 1
+            q = tris[t, (k + 1) % 3]
+            r = tris[t, (k + 2) % 3]
+            px = pts[p, 0]
+            py = pts[p, 1]
+            cx = cc[t, 0] - px
+            cy = cc[t, 1] - py
+            mqx = 0.5 * (pts[q, 0] - px)
+            mqy = 0.5 * (pts[q, 1] - py)
+            mrx = 0.5 * (pts[r, 0] - px)
+            mry = 0.5 * (pts[r, 1] - py)
+            a1 = 0.5 * (mqx * cy - mqy * cx)
+            a2 = 0.5 * (cx * mry - cy * mrx)
+            area[p] += a1 + a2
+            mom[p, 0] += (a1 * (mqx + cx) + a2 * (cx + mrx)) / 3.0
+            mom[p, 1] += (a1 * (mqy + cy) + a2 * (cy + mry)) / 3.0
+            d = np.sqrt(cx * cx + cy * cy)
+            if d > far[p]:
+                far[p] = d
+                far_t[p] = t
+            # both sides of p in this triangle need a triangle across for a closed star
+            if open_cell < 0 and (nbr[t, (k + 1) % 3] < 0 or nbr[t, (k + 2) % 3] < 0
+                                  or frame0 <= q < frame1 or frame0 <= r < frame1):
+                open_cell = p
+    lost = -1
+    for p in range(n):
+        if count[p + 1] == 0:
+            lost = p
+            break
+    for p in range(n):
+        count[p + 1] += count[p]
+    e = count[n]
+    src = np.empty(e, dtype=np.int64)
+    dst = np.empty(e, dtype=np.int64)
+    left = np.empty(e, dtype=np.int64)
+    length = np.empty(e)
+    fill = count[:n].copy()
+    for t in range(m):
+        for k in range(3):
+            p = tris[t, k]
+            if p >= n:
+                continue
+            j = fill[p]
+            fill[p] += 1
+            src[j] = p
+            dst[j] = tris[t, (k + 1) % 3]
+            left[j] = t
+            other = nbr[t, (k + 2) % 3]  # the triangle right of p -> q
+            if other < 0:
+                length[j] = np.inf
+            else:
+                dx = cc[t, 0] - cc[other, 0]
+                dy = cc[t, 1] - cc[other, 1]
+                length[j] = np.sqrt(dx * dx + dy * dy)
+    return area, mom, far, far_t, src, dst, left, length, open_cell, lost
+
+
+@njit(cache=True)
+def alpha_boundary(tris, nbr, radius, alpha, k_points):
+    """Boundary of the alpha complex: the sides of kept triangles (circumradius <= alpha)
+    whose neighbour across is not kept, oriented with the kept triangle on their left, and
+    which points belong to no kept triangle."""
+    m = tris.shape[0]
+    kept = radius <= alpha
+    covered = np.zeros(k_points, dtype=np.bool_)
+    nb = 0
+    for t in range(m):
+        if not kept[t]:
+            continue
+        for k in range(3):
+            covered[tris[t, k]] = True
+            o = nbr[t, (k + 2) % 3]
+            if o < 0 or not kept[o]:
+                nb += 1
+    edges = np.empty((nb, 2), dtype=np.int64)
+    j = 0
+    for t in range(m):
+        if not kept[t]:
+            continue
+        for k in range(3):
+            o = nbr[t, (k + 2) % 3]
+            if o < 0 or not kept[o]:
+                edges[j, 0] = tris[t, k]
+                edges[j, 1] = tris[t, (k + 1) % 3]
+                j += 1
+    return edges, covered
+
+
+@njit(cache=True)
+def _orient(pts, a, b, px, py):
+    """Twice the signed area of (a, b, p): > 0 when p is left of a -> b."""
+    return ((pts[b, 0] - pts[a, 0]) * (py - pts[a, 1])
+            - (pts[b, 1] - pts[a, 1]) * (px - pts[a, 0]))
+
+
+@njit(cache=True)
+def _incircle(pts, a, b, c, px, py):
+    """> 0 when p is strictly inside the circumcircle of the counter-clockwise (a, b, c);
+    evaluated relative to p to keep the lifted terms small."""
+    adx = pts[a, 0] - px
+    ady = pts[a, 1] - py
+    bdx = pts[b, 0] - px
+    bdy = pts[b, 1] - py
+    cdx = pts[c, 0] - px
+    cdy = pts[c, 1] - py
+    return ((adx * adx + ady * ady) * (bdx * cdy - bdy * cdx)
+            + (bdx * bdx + bdy * bdy) * (cdx * ady - cdy * adx)
+            + (cdx * cdx + cdy * cdy) * (adx * bdy - ady * bdx))
+
+
+@njit(cache=True)
+def insert_points(pts, tris, nbr, m, first):
+    """Bowyer-Watson insertion of points ``first:`` into the Delaunay triangulation held in
+    the first ``m`` rows of ``tris``/``nbr`` (arrays with room for two more triangles per
+    point). The triangulation must cover every point to insert (a far frame encloses it).
+
+    Each point is located by a visibility walk from the last triangle made, the triangles
+    whose circumcircle contains it are removed (a star-shaped cavity), and the cavity is
+    refilled by the fan from the point. Returns the new triangle count, or -1 when round-off
+    made a step inconsistent (the caller then triangulates from scratch)."""
+    k_pts = pts.shape[0]
+    stamp = np.full(tris.shape[0], -1, dtype=np.int64)
+    vslot = np.full(k_pts, -1, dtype=np.int64)
+    vstamp = np.full(k_pts, -1, dtype=np.int64)
+    stack = np.empty(tris.shape[0], dtype=np.int64)
+    cav = np.empty(tris.shape[0], dtype=np.int64)
+    ba = np.empty(tris.shape[0] + 2, dtype=np.int64)
+    bb = np.empty(tris.shape[0] + 2, dtype=np.int64)
+    bo = np.empty(tris.shape[0] + 2, dtype=np.int64)
+    slots = np.empty(tris.shape[0] + 2, dtype=np.int64)
+    t = m - 1
+    for ip in range(first, k_pts):
+        px = pts[ip, 0]
+        py = pts[ip, 1]
+        # -- locate: step across any side that has the point on its outer side
+        steps = 0
+        rot = 0
+        while True:
+            moved = False
+            for j in range(3):
+                e = (j + rot) % 3
+                a = tris[t, (e + 1) % 3]
+                b = tris[t, (e + 2) % 3]
+                if _orient(pts, a, b, px, py) < 0.0:
+                    o = nbr[t, e]
+                    if o < 0:
+                        return -1
+                    t = o
+                    moved = True
+                    break
+            if not moved:
+                break
+            rot = (rot + 1) % 3  # vary the first side tried: a walk cannot cycle
+            steps += 1
+            if steps > 4 * m + 16:
+                return -1
+        # -- cavity: triangles whose circumcircle strictly contains the point
+        nc = 0
+        ns = 1
+        stack[0] = t
+        stamp[t] = ip
+        nb = 0
+        while ns > 0:
+            ns -= 1
+            c = stack[ns]
+            cav[nc] = c
+            nc += 1
+            for e in range(3):
+                o = nbr[c, e]
+                if o >= 0 and stamp[o] == ip:
+                    continue
+                if o >= 0 and _incircle(pts, tris[o, 0], tris[o, 1], tris[o, 2], px, py) > 0.0:
+                    stamp[o] = ip
+                    stack[ns] = o
+                    ns += 1
+                else:
+                    ba[nb] = tris[c, (e + 1) % 3]
+                    bb[nb] = tris[c, (e + 2) % 3]
+                    bo[nb] = o
+                    nb += 1
+        if nb != nc + 2:  # the cavity is not a disk
+            return -1
+        # -- refill: triangle (a, b, ip) on each boundary side a -> b
+        for i in range(nb):
+            slots[i] = cav[i] if i < nc else m + (i - nc)
+            if _orient(pts, ba[i], bb[i], px, py) <= 0.0:
+                return -1
+            if vstamp[ba[i]] == ip:  # a boundary vertex met twice: not a simple polygon
+                return -1
+            vstamp[ba[i]] = ip
+            vslot[ba[i]] = i
+        m += 2
+        for i in range(nb):
+            s = slots[i]
+            a = ba[i]
+            b = bb[i]
+            o = bo[i]
+            tris[s, 0] = a
+            tris[s, 1] = b
+            tris[s, 2] = ip
+            nbr[s, 2] = o
+            if vstamp[b] != ip:
+                return -1
+            nbr[s, 0] = slots[vslot[b]]  # across (b, ip): the fan triangle starting at b
+            if o >= 0:  # the outer triangle now faces s across b -> a
+                for k in range(3):
+                    if tris[o, (k + 1) % 3] == b and tris[o, (k + 2) % 3] == a:
+                        nbr[o, k] = s
+                        break
+        for i in range(nb):
+            s = slots[i]
+            nbr[slots[vslot[bb[i]]], 1] = s  # across (ip, a) of the next fan triangle
+        t = slots[0]
+    return m
+
+
+@njit(cache=True)
+def collinear(pts):
+    """All points on one line (or one point), to relative round-off."""
+    k = pts.shape[0]
+    if k < 3:
+        return True
+    # the point furthest from the first, then the largest distance from that line
+    far = 0
+    best = -1.0
+    for i in range(k):
+        dx = pts[i, 0] - pts[0, 0]
+        dy = pts[i, 1] - pts[0, 1]
+        d = dx * dx + dy * dy
+        if d > best:
+            best = d
+            far = i
+    if best == 0.0:
+        return True
+    ux = pts[far, 0] - pts[0, 0]
+    uy = pts[far, 1] - pts[0, 1]
+    worst = 0.0
+    for i in range(k):
+        c = abs(ux * (pts[i, 1] - pts[0, 1]) - uy * (pts[i, 0] - pts[0, 0]))
+        if c > worst:
+            worst = c
+    return worst <= 1e-12 * best
