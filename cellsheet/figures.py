@@ -21,6 +21,10 @@ and, when any input holds a condition with κ = 0 (``rules.propulsion.kappa = 0`
 propulsion rule switched off), ``FIGDIR/kappa0_vs_full.png`` compares it with the full-model
 condition whose scene differs from it least (ideally only in κ).
 
+Over all inputs together, ``FIGDIR/results_table.md`` and ``FIGDIR/results_table.csv`` hold
+the paper-against-cellsheet comparison of ``cellsheet.analysis.comparison`` (every result of
+the paper docs/results.md compares: its value, ours as ensemble mean ± std, a flag).
+
 Times that lie beyond a run are skipped; when none of the requested times is within a run,
 its last frame is used instead.
 """
@@ -36,10 +40,11 @@ import numpy as np
 
 from .analysis import (PERIPHERAL_AREA, Snapshot, border_speed, ensemble_stats,
                        histogram_stats, on_common_times, profiles, time_series, vector_field)
+from .analysis.comparison import (ConditionRuns, comparison_table, kappa, kappa_partner,
+                                  run_births, write_table)
 from .analysis.snapshot import run_boundary
 from .errors import OutputError
 from .io import open_run
-from .scene import dotted_items
 
 PROFILE_TIMES = (20.0, 40.0, 60.0, 80.0, 100.0)
 MAP_TIMES = (20.0, 60.0, 100.0)
@@ -82,8 +87,9 @@ def _scene_key(scene: dict) -> str:
 
 
 def discover(inputs) -> list[Family]:
-    """Families (inputs) and their conditions: from ``index.json`` in an ensemble directory,
-    by stored scene for a directory of output files, one condition for one file."""
+    """Families (inputs) and their conditions: from ``index.json`` in an ensemble directory
+    (only the runs it lists as done), by stored scene for a directory of output files, one
+    condition for one file."""
     families, names = [], set()
     for item in inputs:
         src = Path(item)
@@ -104,7 +110,9 @@ def discover(inputs) -> list[Family]:
             for c in index.get("conditions", []):
                 runs = sorted((r for r in index.get("runs", []) if r["condition"] == c["index"]),
                               key=lambda r: r["run"])
-                files = [src / r["file"] for r in runs if (src / r["file"]).exists()]
+                # runs still going (or failed) are left out: only those the index says are done
+                files = [src / r["file"] for r in runs
+                         if r.get("status") == "done" and (src / r["file"]).exists()]
                 files = [f for f in files if _readable(f)]
                 if files:
                     conditions.append(Condition(name, int(c["index"]), c["label"], files,
@@ -160,6 +168,8 @@ class RunData:
     polarity: dict | None  # at the polarity time: magnitude, angle, peripheral, time
     maps: dict  # time label -> Snapshot (run 0 only)
     x_max: float  # largest x in any frame
+    seed: int  # the run's seed (pairs run k across conditions)
+    births: object  # comparison.Births: births per bin over the run
 
 
 def load_run(path: Path, *, times, map_times, with_maps: bool) -> RunData:
@@ -184,7 +194,7 @@ def load_run(path: Path, *, times, map_times, with_maps: bool) -> RunData:
                    "peripheral": s.peripheral()}
         maps = {t: snap(k) for t, k in map_frames} if with_maps else {}
         return RunData(Path(path), boundary.height, boundary.x_min, series, prof, pol, maps,
-                       float(np.nanmax(series.border)))
+                       float(np.nanmax(series.border)), run.seed, run_births(run))
 
 
 # -- drawing helpers -----------------------------------------------------------------------
@@ -531,32 +541,16 @@ def fig5_profiles(fam: Family, data: dict, out: Path) -> Path:
 
 
 # -- the κ = 0 ablation --------------------------------------------------------------------
-def kappa(scene: dict) -> float:
-    """κ of a stored scene: 0 when the propulsion rule is absent or switched off."""
-    p = scene.get("rules", {}).get("propulsion")
-    if p is None or not p.get("enabled", True):
-        return 0.0
-    return float(p.get("kappa", 1.0))
-
-
-def _distance(a: dict, b: dict) -> int:
-    skip = ("run.seed", "output.path")
-    la, lb = dotted_items(a), dotted_items(b)
-    keys = {k for k in set(la) | set(lb)
-            if k not in skip and not k.startswith("rules.propulsion.")}
-    return sum(1 for k in keys if la.get(k) != lb.get(k))
-
-
 def kappa_pairs(families) -> list[tuple[Condition, Condition]]:
-    """(κ = 0 condition, nearest full-model condition) for every κ = 0 condition."""
+    """(κ = 0 condition, nearest full-model condition) for every κ = 0 condition (``kappa``
+    and the distance between scenes: ``cellsheet.analysis.comparison``)."""
     conds = [c for f in families for c in f.conditions]
     pairs = []
     for c in conds:
-        if kappa(c.scene) != 0.0:
-            continue
-        full = [d for d in conds if kappa(d.scene) != 0.0]
-        if full:
-            pairs.append((c, min(full, key=lambda d: _distance(c.scene, d.scene))))
+        if kappa(c.scene) == 0.0:
+            full = kappa_partner(conds, c)
+            if full is not None:
+                pairs.append((c, full))
     return pairs
 
 
@@ -688,4 +682,8 @@ def make_figures(inputs, figdir, *, times=PROFILE_TIMES, map_times=MAP_TIMES,
     for k, (zero, full) in enumerate(pairs):
         name = "kappa0_vs_full.png" if len(pairs) == 1 else f"kappa0_vs_full_{k}.png"
         written.append(fig_kappa0(zero, full, data, figdir, name))
+    conds = [ConditionRuns(f"{fam.name}/{c.tag}", c.label, c.scene, data[(fam.name, c.index)])
+             for fam in families for c in fam.conditions]
+    rows, info = comparison_table(conds)
+    written.extend(write_table(rows, info, figdir))
     return written

@@ -19,6 +19,7 @@ SCENE = ROOT / "examples" / "hexanematic.toml"
 PER_CONDITION = ["fig2_tessellations", "fig3_fields", "fig4_polarity_maps",
                  "fig4_polarity_stats", "fig5_defect_maps"]
 PER_FAMILY = ["fig2_profiles.png", "fig3_series.png", "fig5_defect_profiles.png"]
+TABLE = {"results_table.md", "results_table.csv"}  # tests/test_comparison.py checks them
 FAST = ["--times", "0.2,0.4,0.6", "--map-times", "0.2,0.6", "--movie-frames", "4"]
 
 
@@ -63,9 +64,9 @@ def test_figures_of_an_ensemble_directory(ensemble_dir, tmp_path, capsys):
     listed = {Path(p).relative_to(figdir).as_posix()
               for p in capsys.readouterr().out.split()}
     written = {p.relative_to(figdir).as_posix() for p in figdir.rglob("*") if p.is_file()}
-    want = expected("ens", 2) | {"kappa0_vs_full.png"}  # κ = 0 is condition 1
+    want = expected("ens", 2) | {"kappa0_vs_full.png"} | TABLE  # κ = 0 is condition 1
     assert written == want and listed == want
-    for name in written:
+    for name in written - TABLE:
         check_image(figdir / name, frames=4 if name.endswith(".gif") else None)
 
 
@@ -75,7 +76,7 @@ def test_figures_of_one_run_file(ensemble_dir, tmp_path):
     assert main(["figures", str(ensemble_dir / "c00_r00.h5"), "-o", str(figdir), "-q",
                  "--movie-frames", "2"]) == 0
     written = {p.relative_to(figdir).as_posix() for p in figdir.rglob("*") if p.is_file()}
-    assert written == expected("c00_r00", 1)  # κ = 1 only: no ablation figure
+    assert written == expected("c00_r00", 1) | TABLE  # κ = 1 only: no ablation figure
     check_image(figdir / "c00_r00" / "fig2_tessellations_c00.png")
     check_image(figdir / "c00_r00" / "movie_c00.gif", frames=2)
 

@@ -6,11 +6,15 @@
   a ``Tissue`` + ``Geometry``, or a stored frame (geometry rebuilt on the stored positions);
 - ``profiles``: binned profiles over normalised x (A(x), |γ6(x)|, N±(x), P(s±)(x), speed);
 - ``series``: N_t, v̄(t), x_b(t), the border speed, velocity and motility fields;
-- ``ensemble_stats``: ⟨·⟩ over runs with the standard deviation and standard error.
+- ``ensemble_stats``: ⟨·⟩ over runs with the standard deviation and standard error;
+- ``comparison``: the paper-against-cellsheet table (``PAPER``, per-run metrics,
+  ``comparison_table``, ``write_table``; docs/results.md).
 
 See docs/analysis.md.
 """
 
+from .comparison import (PAPER, Births, ConditionRuns, DirectorStats, Row, Windows, births,
+                         comparison_table, director_stats, run_births, write_table)
 from .ensemble_stats import EnsembleStats, ensemble_stats, histogram_stats, on_common_times
 from .observables import (PERIPHERAL_AREA, Polarity, defect_charge, hexatic_order,
                           is_peripheral, polarity, polygon_areas, polygon_centroids, ragged)
@@ -26,4 +30,6 @@ __all__ = ["PERIPHERAL_AREA", "NBINS", "BORDER_FIT_START", "Polarity", "Profiles
            "normalised_x", "bin_index", "bin_centres", "binned_count", "binned_mean",
            "profiles", "time_series", "border_speed", "vector_field", "ensemble_stats",
            "on_common_times", "histogram_stats", "load_snapshot", "nearest_frame", "frames_at",
-           "run_boundary"]
+           "run_boundary", "PAPER", "Births", "ConditionRuns", "DirectorStats", "Row",
+           "Windows", "births", "comparison_table", "director_stats", "run_births",
+           "write_table"]

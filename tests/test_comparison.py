@@ -1,0 +1,317 @@
+"""The paper-against-cellsheet table (cellsheet.analysis.comparison): every metric on a
+hand-made input whose answer is known, the table assembled from hand-made conditions, and
+`cellsheet ensemble` + `cellsheet figures` on tiny ensembles writing every row."""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from cellsheet.analysis import Profiles, bin_centres
+from cellsheet.analysis.comparison import (
+    PAPER, ConditionRuns, Windows, area_ratio, births, boundary_layer_start, bulk_bins,
+    bulk_mean, comparison_table, defect_fraction, director_stats, division_peak,
+    front_is_lowest, kappa_partner, polarity_ratio, profile_drop, profile_peak,
+    reference_condition, sweep_group, value_at, window_mean, window_peak, write_table)
+from cellsheet.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENE = ROOT / "examples" / "hexanematic.toml"
+KAPPA0 = ROOT / "examples" / "ablations" / "kappa0.toml"
+
+AREA = np.array([30.0, 10, 10, 10, 10, 12, 14, 20, 30, 50])  # bulk 10, front 50
+
+
+# -- per-run metrics on known inputs ------------------------------------------------------
+def test_bulk_and_front():
+    assert bulk_bins().tolist() == [1, 2, 3, 4]
+    assert bulk_mean(AREA) == 10.0
+    assert area_ratio(AREA) == 5.0
+    assert bulk_mean([np.nan, 4, np.nan, 8, 6, 0, 0, 0, 0, 0]) == 6.0  # empty bins skipped
+
+
+def test_boundary_layer_start():
+    # threshold 15: crossed between bin 6 (14, x = 0.65) and bin 7 (20, x = 0.75)
+    assert boundary_layer_start(AREA) == pytest.approx(0.65 + 1 / 6 * 0.1)
+    # the large rear bin (wall-side cells) is not the start
+    assert boundary_layer_start(AREA) > 0.6
+    assert math.isnan(boundary_layer_start(np.full(10, 7.0)))  # never exceeded
+    step = np.array([7.0, 7, 7, 7, 7, 7, 30, 30, 30, 30])
+    assert boundary_layer_start(step) == pytest.approx(0.55 + (10.5 - 7) / 23 * 0.1)
+    assert math.isnan(boundary_layer_start(step, excess=5.0))  # 42 µm² is never reached
+
+
+def test_hexatic_peak_and_drop():
+    g = np.array([0.3, 0.8, 0.9, 0.85, 0.8, 0.7, 0.65, 0.6, 0.5, 0.4])
+    assert profile_peak(g) == pytest.approx(0.25)
+    assert profile_drop(g) == pytest.approx(0.5)
+    assert front_is_lowest(g)
+    g2 = g.copy()
+    g2[5] = 0.2  # a dip in the middle: the front is no longer the lowest
+    assert not front_is_lowest(g2)
+    assert math.isnan(profile_peak(np.full(10, np.nan)))
+
+
+def test_speed_windows():
+    t = np.arange(0.0, 101.0)
+    v = np.where(t < 8, 0.5 * t, np.where(t < 20, 4.0 - (t - 8) / 8, 2.5))  # peak 4 at 8 hr
+    assert window_mean(t, v, 20, 100) == 2.5
+    assert window_peak(t, v, 0, 20) == (4.0, 8.0)
+    assert value_at(t, v, 100.0) == 2.5
+    assert value_at(t, t * 2, 37.2) == 74.0  # nearest stored time
+    assert math.isnan(window_mean(t, v, 200, 300))
+
+
+def test_windows_scale_with_short_runs():
+    w = Windows.for_length(150.0)
+    assert w.length == 100.0 and w.steady == (20.0, 100.0) and w.early == (0.0, 20.0)
+    assert w.border_from == 10.0 and w.drift == ((20.0, 40.0), (80.0, 100.0))
+    s = Windows.for_length(0.6)
+    assert s.steady == pytest.approx((0.12, 0.6)) and s.border_from == pytest.approx(0.06)
+
+
+def test_director_statistics():
+    uniform = director_stats(np.linspace(-90, 90, 180, endpoint=False))
+    assert uniform.resultant < 1e-12 and abs(uniform.forward) < 1e-12 and uniform.n == 180
+    along_x = director_stats([0.0, 0.0, 0.0])
+    assert along_x.resultant == pytest.approx(1) and along_x.forward == pytest.approx(1)
+    assert along_x.mean_axis == pytest.approx(0)
+    # nematic: +80° and −80° are 20° apart through ±90°, so their mean axis is 90°, not 0°
+    wrap = director_stats([80.0, -80.0])
+    assert wrap.mean_axis == pytest.approx(90.0)
+    assert wrap.forward == pytest.approx(math.cos(math.radians(160)))
+    assert director_stats([30.0]).mean_axis == pytest.approx(30.0)
+    assert math.isnan(director_stats([np.nan]).resultant)
+
+
+def test_polarity_ratio_and_defects():
+    assert polarity_ratio([1.0, 1.0, 3.0, 3.0], [False, False, True, True]) == 3.0
+    assert math.isnan(polarity_ratio([1.0, 2.0], [False, False]))  # no peripheral cell
+    assert defect_fraction([0.1, 0.2], [0.05, 0.0]).tolist() == pytest.approx([0.15, 0.2])
+
+
+def test_births_from_consecutive_frames():
+    x0 = np.array([0.0, 10, 20, 30, 40, 50, 60, 70, 80, 90])  # one cell per bin
+    a = np.ones(10)
+    frames = [
+        (0.0, np.arange(10), x0, a),
+        # t = 1: a daughter (id 10) next to the front cell, x = 89 → bin 9 (of 11 cells)
+        (1.0, np.r_[np.arange(10), 10], np.r_[x0, 89.0], np.r_[a, 1.0]),
+        # t = 3: two more (11 at x = 45 → bin 5, 12 at x = 46 → bin 5)
+        (3.0, np.r_[np.arange(13)], np.r_[x0, 89.0, 45.0, 46.0], np.ones(13)),
+    ]
+    b = births(frames)
+    assert b.total == 3
+    assert b.count.tolist() == [0, 0, 0, 0, 0, 2, 0, 0, 0, 1]
+    # area-time: bin 5 holds 1 cell µm² for 1 hr, then 3 µm² for 2 hr → 7 µm² hr
+    assert b.area_time[5] == pytest.approx(1 * 1 + 3 * 2)
+    assert b.area_time[9] == pytest.approx(2 * 1 + 2 * 2)
+    assert b.rate[5] == pytest.approx(2 / 7) and b.rate[9] == pytest.approx(1 / 6)
+    assert division_peak(b) == pytest.approx(0.55)
+    late = births(frames, t_min=1.0)  # only the interval ending at t = 3
+    assert late.total == 2 and late.area_time[9] == pytest.approx(4.0)
+    none = births(frames[:1])
+    assert none.total == 0 and math.isnan(division_peak(none))
+
+
+# -- the table from hand-made conditions ---------------------------------------------------
+def _profiles(area, hexatic, defects):
+    n = np.full(10, 100)
+    return Profiles(x=bin_centres(), count=n, area=np.asarray(area, float),
+                    hexatic=np.asarray(hexatic, float), n_plus=(n * defects).astype(int),
+                    n_minus=np.zeros(10, int), p_plus=np.asarray(defects, float),
+                    p_minus=np.zeros(10), speed=np.ones(10))
+
+
+def _run(seed, *, speed, border_slope, n_end, bulk_speed, area_scale=1.0):
+    t = np.arange(0.0, 101.0)
+    v = np.full(t.shape, speed)
+    v[5] = 1.5 * speed  # an early peak at 5 hr
+    series = SimpleNamespace(time=t, mean_speed=v, border=100 + border_slope * t,
+                             n_cells=np.linspace(1520, n_end, len(t)),
+                             mean_area=np.full(t.shape, 7.1), bulk_speed=np.full(t.shape,
+                                                                                 bulk_speed))
+    hexa = [0.3, 0.8, 0.9, 0.85, 0.8, 0.7, 0.65, 0.6, 0.5, 0.4]
+    defects = np.array([0.5, 0.1, 0.1, 0.1, 0.1, 0.12, 0.14, 0.16, 0.2, 0.2])
+    prof = {tt: _profiles(AREA * area_scale, hexa, defects) for tt in (20.0, 60.0, 100.0)}
+    angle = np.r_[np.linspace(-90, 90, 40, endpoint=False), np.zeros(5), np.full(5, 10.0)]
+    peripheral = np.r_[np.zeros(40, bool), np.ones(10, bool)]
+    magnitude = np.where(peripheral, 4.0, 1.0)
+    frames = [(0.0, np.arange(10), np.arange(10.0) * 10, np.ones(10)),
+              (100.0, np.r_[np.arange(10), 10], np.r_[np.arange(10.0) * 10, 62.0], np.ones(11))]
+    return SimpleNamespace(seed=seed, series=series, profiles=prof,
+                           polarity={"magnitude": magnitude, "angle": angle,
+                                     "peripheral": peripheral},
+                           births=births(frames))
+
+
+def _scene(R_d=5.2, beta=0.16, kappa=1.0):
+    return {"run": {"seed": 1, "steps": 10000},
+            "rules": {"area_gate": {"R_d": R_d}, "alignment": {"beta": beta},
+                      "propulsion": {"kappa": kappa, "enabled": True}}}
+
+
+@pytest.fixture
+def conditions():
+    def cond(name, scene, **kw):
+        return ConditionRuns(name, name, scene, [_run(s, **kw) for s in (11, 12, 13)])
+
+    return [
+        cond("R_d/c00", _scene(R_d=4.8), speed=2.5, border_slope=2.5, n_end=3300, bulk_speed=2),
+        cond("R_d/c01", _scene(), speed=2.5, border_slope=2.5, n_end=3000, bulk_speed=2),
+        cond("R_d/c02", _scene(R_d=5.6), speed=2.5, border_slope=2.5, n_end=2700, bulk_speed=2,
+             area_scale=1.1),
+        cond("beta/c00", _scene(beta=0.12), speed=3.0, border_slope=2.5, n_end=3000,
+             bulk_speed=2),
+        cond("kappa0/c00", _scene(kappa=0.0), speed=1.0, border_slope=2.0, n_end=3000,
+             bulk_speed=0.4),
+    ]
+
+
+def test_reference_groups_and_partner(conditions):
+    ref = reference_condition(conditions)
+    assert ref.name == "R_d/c01"
+    g = sweep_group(conditions, "rules.area_gate.R_d", ref)
+    assert [c.name for c in g] == ["R_d/c00", "R_d/c01", "R_d/c02"]
+    g = sweep_group(conditions, "rules.alignment.beta", ref)
+    assert [c.name for c in g] == ["beta/c00", "R_d/c01"]
+    assert kappa_partner(conditions, conditions[-1]).name == "R_d/c01"
+    # without the reference: the first full-model condition
+    assert reference_condition(conditions[:1]).name == "R_d/c00"
+    assert sweep_group(conditions[:1], "rules.area_gate.R_d") == []
+
+
+def test_table_values_and_flags(conditions):
+    rows, info = comparison_table(conditions)
+    by = {r.key: r for r in rows}
+    assert [r.key for r in rows] == list(PAPER)
+    assert info["reference"] == "R_d/c01" and info["windows"].length == 100.0
+    assert by["mean_area_t0"].mean == pytest.approx(7.1) and by["mean_area_t0"].flag == "agrees"
+    assert by["area_ratio"].mean == pytest.approx(5.0) and by["area_ratio"].flag == "agrees"
+    assert by["area_ratio"].n == 3 and by["area_ratio"].std == pytest.approx(0.0)
+    assert by["boundary_layer"].mean == pytest.approx(0.65 + 0.1 / 6)
+    assert by["boundary_layer"].flag == "agrees"
+    assert by["hexatic_peak"].mean == pytest.approx(0.25) and by["hexatic_peak"].flag == "agrees"
+    assert by["hexatic_drop"].mean == pytest.approx(0.5) and by["hexatic_drop"].flag == "agrees"
+    assert by["steady_speed"].mean == pytest.approx(2.5) and by["steady_speed"].flag == "agrees"
+    assert by["speed_drift"].mean == pytest.approx(1.0)
+    assert by["speed_peak"].mean == pytest.approx(3.75) and by["speed_peak"].flag == "agrees"
+    assert by["speed_peak_time"].mean == pytest.approx(5.0)
+    assert by["border_speed"].mean == pytest.approx(2.5) and by["border_speed"].flag == "agrees"
+    # R_d: N_t(100) 3300 > 3000 > 2700; (3300 − 2700)/2700; bulk area ×1.1 at R_d = 5.6
+    assert by["rd_growth"].mean == pytest.approx(600 / 2700) and by["rd_growth"].n == 3
+    assert by["rd_growth"].flag == "agrees"
+    assert by["rd_area"].mean == pytest.approx(0.1) and by["rd_area"].flag == "agrees"
+    # β: 0.16 against 0.12: speed 2.5 vs 3.0 (−1/6), border unchanged
+    assert by["beta_speed"].mean == pytest.approx(-1 / 6) and by["beta_speed"].flag == "agrees"
+    assert by["beta_border"].mean == pytest.approx(0.0) and by["beta_border"].flag == "agrees"
+    # κ = 0 against the reference: bulk speed 0.4 / 2, identical profiles
+    assert by["kappa0_bulk_speed"].mean == pytest.approx(0.2)
+    assert by["kappa0_bulk_speed"].flag == "agrees"
+    assert by["kappa0_area"].mean == pytest.approx(0.0)
+    assert by["kappa0_hexatic"].mean == pytest.approx(0.0)
+    # polarity: |p| 4 vs 1; bulk angles uniform; peripheral along x (5 × 0°, 5 × 10°)
+    assert by["polarity_ratio"].mean == pytest.approx(4.0)
+    assert by["director_bulk"].mean == pytest.approx(0.0, abs=1e-12)
+    assert by["director_front"].mean == pytest.approx(0.5 + 0.5 * math.cos(math.radians(20)))
+    assert by["director_front"].flag == "agrees"
+    assert by["defects_bulk"].mean == pytest.approx(0.1) and by["defects_bulk"].flag == "agrees"
+    assert by["defects_near_front"].mean == pytest.approx(0.2)
+    assert by["defects_front"].mean == pytest.approx(0.2)
+    # one birth at x = 62 of 0 … 90 → bin 6 (x = 0.65), the boundary layer starts at 0.67
+    assert by["division_peak"].mean == pytest.approx(0.65)
+    assert by["division_peak"].flag == "agrees"
+    assert all(r.flag == "agrees" for r in rows), [r.key for r in rows if r.flag != "agrees"]
+
+
+def test_table_flags_differences_and_missing_conditions(conditions):
+    fast = ConditionRuns("x/c00", "x", _scene(), [
+        _run(s, speed=0.9, border_slope=4.0, n_end=3000, bulk_speed=2) for s in (1, 2)])
+    rows, _ = comparison_table([fast])
+    by = {r.key: r for r in rows}
+    assert by["border_speed"].mean == pytest.approx(4.0) and by["border_speed"].flag == "differs"
+    assert by["steady_speed"].flag == "differs" and by["steady_speed"].n == 2
+    for key in ("rd_growth", "rd_area", "beta_speed", "beta_border", "kappa0_bulk_speed",
+                "kappa0_area", "kappa0_hexatic"):
+        assert by[key].flag == "n/a" and by[key].ours == "—"
+    # pairs by seed: a κ = 0 condition with other seeds has nothing to pair with
+    zero = ConditionRuns("k/c00", "k", _scene(kappa=0.0), [
+        _run(s, speed=1, border_slope=2, n_end=3000, bulk_speed=0.1) for s in (7, 8)])
+    by = {r.key: r for r in comparison_table([fast, zero])[0]}
+    assert by["kappa0_bulk_speed"].n == 0 and by["kappa0_bulk_speed"].flag == "n/a"
+
+
+def test_written_table(conditions, tmp_path):
+    rows, info = comparison_table(conditions)
+    md, path = write_table(rows, info, tmp_path / "figs")
+    text = md.read_text(encoding="utf-8")
+    table = [ln for ln in text.splitlines() if ln.startswith("| ") and not ln.startswith("| #")]
+    assert len(table) == len(PAPER)
+    assert "standard deviation between runs" in text and "24 rows agree" in text
+    assert "2.50 ± 0.00 (n = 3)" in table[[r.key for r in rows].index("border_speed")]
+    with open(path, newline="", encoding="utf-8") as fh:
+        got = list(csv.DictReader(fh))
+    assert [g["key"] for g in got] == list(PAPER)
+    assert float(got[[g["key"] for g in got].index("rd_growth")]["mean"]) == \
+        pytest.approx(600 / 2700)
+
+
+# -- end to end: tiny ensembles → cellsheet figures → the table ---------------------------
+TINY = ["--runs", "2", "--steps", "60", "--set", "initial.columns=8", "--set",
+        "initial.rows=8", "--set", "output.every=10", "--workers", "1", "-q"]
+
+
+@pytest.fixture(scope="module")
+def tiny_ensembles(tmp_path_factory):
+    root = tmp_path_factory.mktemp("cmp")
+    assert main(["ensemble", str(SCENE), *TINY, "--sweep", "rules.area_gate.R_d=4.8,5.2",
+                 "--sweep", "rules.alignment.beta=0.12,0.16", "-o", str(root / "sweeps")]) == 0
+    assert main(["ensemble", str(KAPPA0), *TINY, "-o", str(root / "kappa0")]) == 0
+    return root
+
+
+def test_figures_write_every_row(tiny_ensembles, tmp_path):
+    figdir = tmp_path / "figs"
+    assert main(["figures", str(tiny_ensembles / "sweeps"), str(tiny_ensembles / "kappa0"),
+                 "-o", str(figdir), "--times", "0.2,0.4,0.6", "--map-times", "0.6",
+                 "--movie-frames", "0", "-q"]) == 0
+    with open(figdir / "results_table.csv", newline="", encoding="utf-8") as fh:
+        got = {g["key"]: g for g in csv.DictReader(fh)}
+    assert list(got) == list(PAPER)
+    # every comparison across conditions found its conditions and was computed
+    for key in ("mean_area_t0", "area_ratio", "steady_speed", "border_speed", "rd_growth",
+                "rd_area", "beta_speed", "beta_border", "kappa0_bulk_speed", "kappa0_area",
+                "kappa0_hexatic", "defects_bulk", "director_bulk"):
+        assert got[key]["flag"] in ("agrees", "differs"), key
+        assert got[key]["mean"] and np.isfinite(float(got[key]["mean"])), key
+    assert got["rd_growth"]["n"] == "2" and "sweeps/c01" in got["rd_growth"]["condition"]
+    assert "kappa0/c00" in got["kappa0_area"]["condition"]
+    assert float(got["mean_area_t0"]["mean"]) == pytest.approx(7.1, rel=0.1)
+    md = (figdir / "results_table.md").read_text(encoding="utf-8")
+    assert md.count("\n| ") == len(PAPER) + 1  # header and one line per row
+    assert "scaled by 0.6/100" in md
+
+
+def test_runs_not_done_are_left_out(tiny_ensembles, tmp_path):
+    import json
+    import shutil
+
+    from cellsheet.figures import discover
+
+    ens = tmp_path / "sweeps"
+    shutil.copytree(tiny_ensembles / "sweeps", ens)
+    (fam,) = discover([ens])
+    assert [len(c.files) for c in fam.conditions] == [2, 2, 2, 2]
+    index = json.loads((ens / "index.json").read_text())
+    for r in index["runs"]:
+        if r["file"] == "c03_r01.h5":
+            r["status"] = "running"  # e.g. an ensemble still going: its file holds frames
+    (ens / "index.json").write_text(json.dumps(index))
+    (fam,) = discover([ens])
+    assert [len(c.files) for c in fam.conditions] == [2, 2, 2, 1]
+    assert fam.conditions[3].files == [ens / "c03_r00.h5"]
