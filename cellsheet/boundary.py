@@ -55,7 +55,10 @@ class Boundary:
     ghost_spacing: float = 2.0
     wall_zone: float = 2.0
     backend: str = "auto"
-    tessellation: str = "insert"  # "insert" ghosts into the cells' mesh, or "rebuild" it all
+    # "track": keep the cells' mesh from step to step (repaired by flips) and insert the
+    # ghosts; "insert": triangulate the cells afresh, insert the ghosts; "rebuild": triangulate
+    # cells and ghosts from scratch
+    tessellation: str = "track"
 
     @classmethod
     def from_scene(cls, scene, height: float) -> "Boundary":
@@ -117,9 +120,10 @@ class Boundary:
         tris, nbr = delaunay_adjacency(pts, self.backend)
         return CellMesh(pts, np.concatenate([src, np.full(4, -1)]), tris, nbr, (k, k + 4))
 
-    def _alpha_complex(self, points: np.ndarray):
+    def _alpha_complex(self, points: np.ndarray, mesh: CellMesh | None = None):
         """(cells' mesh, boundary edges as index pairs (E, 2), covered mask)."""
-        mesh = self.cell_mesh(points)
+        if mesh is None:
+            mesh = self.cell_mesh(points)
         _, radius = circumcenters(mesh.points, mesh.triangles)
         bnd, covered = kernels.alpha_boundary(mesh.triangles, mesh.neighbours, radius,
                                               float(self.alpha_radius), len(mesh.points))
@@ -136,7 +140,7 @@ class Boundary:
             return shapely.GeometryCollection()
         return shapely.union_all(parts) if len(parts) > 1 else parts[0]
 
-    def ghosts(self, points: np.ndarray) -> Ghosts:
+    def ghosts(self, points: np.ndarray, mesh: CellMesh | None = None) -> Ghosts:
         """Ghost particles for the current positions (regenerated every step).
 
         Candidates, all at distance r_offset from the alpha shape: along each boundary edge,
@@ -145,7 +149,7 @@ class Boundary:
         the boundary (concave corners, narrow gaps) or inside the diametral circle of a
         boundary edge are dropped. Every choice depends only on the shape itself, so the
         ghosts move with the sheet under translations and mirror images."""
-        mesh, bnd, covered = self._alpha_complex(points)
+        mesh, bnd, covered = self._alpha_complex(points, mesh)
         segments, lonely = mesh.points[bnd], mesh.points[~covered]
         r, h = self.r_offset, self.ghost_spacing
         k_grid = 4 * max(1, int(np.ceil(2 * np.pi * r / h / 4)))  # angular grid, a multiple of 4
@@ -159,6 +163,9 @@ class Boundary:
         g = g[(g[:, 1] >= 0.0) & (g[:, 1] < self.height)]
         g = g[~_too_close(g, segments, lonely, r)]
         g = _clear_edges(g, segments)
+        # in an order set by the coordinates alone: the ghosts are inserted into the cells'
+        # mesh in this order, so a kept mesh and a fresh one resolve cocircular ties alike
+        g = g[np.lexsort((g[:, 1], g[:, 0]))]
         front = g[:, 0] > self.x_min + self.wall_zone
         return Ghosts(g, front, segments, mesh)
 

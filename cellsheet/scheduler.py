@@ -13,6 +13,7 @@ import numpy as np
 from .boundary import Boundary
 from .errors import InitialConditionError, Interrupted, NumericalInstabilityError, PluginError
 from .geometry import PRODUCTS, Geometry
+from .geometry.tracking import MeshTracker
 from .hooks.manager import (available_rules, check_contracts, check_pending, make_manager,
                             providers, register, rule_version)
 from .initial import hexagonal_sheet, read_positions
@@ -43,6 +44,7 @@ class Simulation:
 
         positions, height = self._initial_positions(np.random.default_rng(init_seq))
         self.boundary = Boundary.from_scene(scene, height)
+        self._tracker = MeshTracker(self.boundary)  # the cells' mesh, kept across steps
         self.tissue = Tissue(positions)
         self._geometry: Geometry | None = None
         self._geometry_version = -1
@@ -147,7 +149,8 @@ class Simulation:
         """The Voronoi geometry of the current state (built on first use, then cached)."""
         if self._geometry is None or self._geometry_version != self.tissue.version:
             self._geometry = Geometry(self.tissue.position.copy(), self.boundary,
-                                      ids=self.tissue.ids.copy(), step=self.step_index)
+                                      ids=self.tissue.ids.copy(), step=self.step_index,
+                                      tracker=self._tracker)
             self._geometry_version = self.tissue.version
         return self._geometry
 

@@ -50,12 +50,13 @@ class Geometry:
     """Lazy Voronoi geometry of ``positions`` (N, 2) inside ``boundary``."""
 
     def __init__(self, positions: np.ndarray, boundary: "Boundary", *, ids=None,
-                 step: int | None = None):
+                 step: int | None = None, tracker=None):
         self.positions = np.asarray(positions, dtype=np.float64)
         self.boundary = boundary
         self.n = len(self.positions)
         self.ids = np.arange(self.n) if ids is None else np.asarray(ids)  # for error messages
         self.step = step
+        self.tracker = tracker  # a MeshTracker keeping the cells' mesh across steps, or None
         self.computed: list[str] = []  # which products were built, in order (for tests/profiles)
         self.inserted = False  # ghosts went into the cells' mesh (False: triangulated again)
 
@@ -66,7 +67,10 @@ class Geometry:
     @cached_property
     def ghosts(self) -> "Ghosts":
         self._mark("ghosts")
-        return self.boundary.ghosts(self.positions)
+        mesh = None
+        if self.tracker is not None and self.boundary.tessellation == "track":
+            mesh = self.tracker.mesh(self.positions, self.ids)
+        return self.boundary.ghosts(self.positions, mesh)
 
     @cached_property
     def _mesh(self):
@@ -86,7 +90,7 @@ class Geometry:
         ghost_index = np.concatenate([np.full(k, -1), gsrc])
         m = len(mesh.triangles)
         made = -1
-        if b.tessellation == "insert" and m:
+        if b.tessellation != "rebuild" and m:
             tris = np.empty((m + 2 * len(gext), 3), dtype=np.int64)
             nbr = np.empty_like(tris)
             tris[:m], nbr[:m] = mesh.triangles, mesh.neighbours

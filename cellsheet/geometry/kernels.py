@@ -18,10 +18,18 @@ from numba import njit
 
 
 @njit(cache=True)
+def _before(pts, i, j):
+    """Point i sorts before point j (by x, then y): an order that depends on coordinates
+    only, not on how the points or triangles happen to be numbered."""
+    return pts[i, 0] < pts[j, 0] or (pts[i, 0] == pts[j, 0] and pts[i, 1] < pts[j, 1])
+
+
+@njit(cache=True)
 def circumcentres(pts, tris):
     """Circumcentres (M, 2) and circumradii (M,), each computed relative to the corner
     opposite the longest edge: its two edge vectors are the short ones, so the cross product
-    keeps its digits even for slivers whose other corners nearly coincide."""
+    keeps its digits even for slivers whose other corners nearly coincide. Ties go to the
+    corner that sorts first, so the result does not depend on how a triangle is stored."""
     m = tris.shape[0]
     cc = np.empty((m, 2))
     rad = np.empty(m)
@@ -34,7 +42,7 @@ def circumcentres(pts, tris):
             dx = pts[c, 0] - pts[b, 0]
             dy = pts[c, 1] - pts[b, 1]
             ln = dx * dx + dy * dy
-            if ln > longest:
+            if ln > longest or (ln == longest and _before(pts, tris[t, k], tris[t, best])):
                 longest = ln
                 best = k
         a = tris[t, best]
@@ -70,24 +78,65 @@ def voronoi_cells(pts, tris, nbr, cc, n, frame0, frame1):
 
     Each corner (t, k) of a cell p adds the two sub-triangles (p, mid(p,q), c_t) and
     (p, c_t, mid(p,r)) with q, r the next and previous corners: summed over the star they give
-    the exact polygon area and first moment, obtuse triangles included."""
+    the exact polygon area and first moment, obtuse triangles included. A cell's corners are
+    taken in the order of their q (by coordinates), so every sum is rounded the same way
+    whatever the numbering of points and triangles (a kept mesh and a fresh one agree to
+    the last bit)."""
     m = tris.shape[0]
+    count = np.zeros(n + 1, dtype=np.int64)
+    for t in range(m):
+        for k in range(3):
+            p = tris[t, k]
+            if p < n:
+                count[p + 1] += 1
+    lost = -1
+    for p in range(n):
+        if count[p + 1] == 0:
+            lost = p
+            break
+    for p in range(n):
+        count[p + 1] += count[p]
+    e = count[n]
+    ct = np.empty(e, dtype=np.int64)  # corner: triangle and position, grouped by cell
+    ck = np.empty(e, dtype=np.int64)
+    fill = count[:n].copy()
+    for t in range(m):
+        for k in range(3):
+            p = tris[t, k]
+            if p < n:
+                ct[fill[p]] = t
+                ck[fill[p]] = k
+                fill[p] += 1
     area = np.zeros(n)
     mom = np.zeros((n, 2))
     far = np.full(n, -1.0)
     far_t = np.full(n, -1, dtype=np.int64)
-    count = np.zeros(n + 1, dtype=np.int64)
+    src = np.empty(e, dtype=np.int64)
+    dst = np.empty(e, dtype=np.int64)
+    left = np.empty(e, dtype=np.int64)
+    length = np.empty(e)
     open_cell = -1
-    for t in range(m):
-        for k in range(3):
-            p = tris[t, k]
-            if p >= n:
-                continue
-            count[p + 1] += 1
+    for p in range(n):
+        lo = count[p]
+        hi = count[p + 1]
+        for i in range(lo + 1, hi):  # insertion sort of the star by q
+            t0 = ct[i]
+            k0 = ck[i]
+            q0 = tris[t0, (k0 + 1) % 3]
+            j = i - 1
+            while j >= lo and _before(pts, q0, tris[ct[j], (ck[j] + 1) % 3]):
+                ct[j + 1] = ct[j]
+                ck[j + 1] = ck[j]
+                j -= 1
+            ct[j + 1] = t0
+            ck[j + 1] = k0
+        px = pts[p, 0]
+        py = pts[p, 1]
+        for j in range(lo, hi):
+            t = ct[j]
+            k = ck[j]
             q = tris[t, (k + 1) % 3]
             r = tris[t, (k + 2) % 3]
-            px = pts[p, 0]
-            py = pts[p, 1]
             cx = cc[t, 0] - px
             cy = cc[t, 1] - py
             mqx = 0.5 * (pts[q, 0] - px)
@@ -107,28 +156,8 @@ def voronoi_cells(pts, tris, nbr, cc, n, frame0, frame1):
             if open_cell < 0 and (nbr[t, (k + 1) % 3] < 0 or nbr[t, (k + 2) % 3] < 0
                                   or frame0 <= q < frame1 or frame0 <= r < frame1):
                 open_cell = p
-    lost = -1
-    for p in range(n):
-        if count[p + 1] == 0:
-            lost = p
-            break
-    for p in range(n):
-        count[p + 1] += count[p]
-    e = count[n]
-    src = np.empty(e, dtype=np.int64)
-    dst = np.empty(e, dtype=np.int64)
-    left = np.empty(e, dtype=np.int64)
-    length = np.empty(e)
-    fill = count[:n].copy()
-    for t in range(m):
-        for k in range(3):
-            p = tris[t, k]
-            if p >= n:
-                continue
-            j = fill[p]
-            fill[p] += 1
             src[j] = p
-            dst[j] = tris[t, (k + 1) % 3]
+            dst[j] = q
             left[j] = t
             other = nbr[t, (k + 2) % 3]  # the triangle right of p -> q
             if other < 0:
@@ -325,3 +354,121 @@ def collinear(pts):
         if c > worst:
             worst = c
     return worst <= 1e-12 * best
+
+
+@njit(cache=True)
+def _replace_neighbour(tris, nbr, o, old, new):
+    """In triangle o, the side that faced ``old`` now faces ``new``."""
+    for k in range(3):
+        if nbr[o, k] == old:
+            nbr[o, k] = new
+            return
+
+
+@njit(cache=True)
+def _flip(pts, tris, nbr, t, e, need_illegal):
+    """Flip the side of triangle t opposite its corner e, if the two new triangles are
+    counter-clockwise (and, with ``need_illegal``, only if the side is not Delaunay).
+    Returns the triangle across (now the second new triangle), or -1 if nothing changed."""
+    o = nbr[t, e]
+    if o < 0:
+        return -1
+    c = tris[t, e]
+    a = tris[t, (e + 1) % 3]
+    b = tris[t, (e + 2) % 3]
+    f = 0
+    while f < 3 and nbr[o, f] != t:
+        f += 1
+    if f == 3:
+        return -1
+    d = tris[o, f]
+    if need_illegal and _incircle(pts, c, a, b, pts[d, 0], pts[d, 1]) <= 0.0:
+        return -1
+    # side a-b becomes c-d: t = (c, a, d), o = (c, d, b), both counter-clockwise
+    if (_orient(pts, c, a, pts[d, 0], pts[d, 1]) <= 0.0
+            or _orient(pts, c, d, pts[b, 0], pts[b, 1]) <= 0.0):
+        return -1
+    t_bc = nbr[t, (e + 1) % 3]  # opposite a in t: side b -> c
+    t_ca = nbr[t, (e + 2) % 3]  # opposite b in t: side c -> a
+    t_ad = nbr[o, (f + 1) % 3]  # in o = (d, b, a): opposite b is side a -> d
+    t_db = nbr[o, (f + 2) % 3]  # opposite a is side d -> b
+    tris[t, 0] = c
+    tris[t, 1] = a
+    tris[t, 2] = d
+    nbr[t, 0] = t_ad
+    nbr[t, 1] = o
+    nbr[t, 2] = t_ca
+    tris[o, 0] = c
+    tris[o, 1] = d
+    tris[o, 2] = b
+    nbr[o, 0] = t_db
+    nbr[o, 1] = t_bc
+    nbr[o, 2] = t
+    if t_ad >= 0:
+        _replace_neighbour(tris, nbr, t_ad, o, t)
+    if t_bc >= 0:
+        _replace_neighbour(tris, nbr, t_bc, t, o)
+    return o
+
+
+@njit(cache=True)
+def _area2(pts, tris, t):
+    return _orient(pts, tris[t, 0], tris[t, 1], pts[tris[t, 2], 0], pts[tris[t, 2], 1])
+
+
+@njit(cache=True)
+def repair(pts, tris, nbr, m, max_flips):
+    """Make a triangulation whose points moved Delaunay again by edge flips.
+
+    First any triangle the motion turned clockwise (typically a flat one along the hull
+    whose middle point crossed the line of the other two) is unfolded by flipping one of its
+    sides, the one that leaves both new triangles counter-clockwise. Then Lawson's flips:
+    each side whose opposite point lies inside the circumcircle is flipped and the two new
+    triangles are checked again, until no side is illegal. Returns the number of flips, or
+    -1 (a fold no flip undoes, or more than ``max_flips``: cocircular round-off); the caller
+    then triangulates from scratch."""
+    flips = 0
+    unfolded = False
+    for _ in range(8):
+        folded = 0
+        for t in range(m):
+            if _area2(pts, tris, t) > 0.0:
+                continue
+            folded += 1
+            for e in range(3):
+                if _flip(pts, tris, nbr, t, e, False) >= 0:
+                    flips += 1
+                    break
+        if folded == 0:
+            unfolded = True
+            break
+    if not unfolded:
+        return -1
+    queue = np.empty(m + 1, dtype=np.int64)  # a ring: each triangle is queued at most once
+    queued = np.ones(m, dtype=np.bool_)
+    for t in range(m):
+        queue[t] = t
+    cap = m + 1
+    head = 0
+    tail = m
+    size = m
+    while size > 0:
+        t = queue[head]
+        head = (head + 1) % cap
+        size -= 1
+        queued[t] = False
+        for e in range(3):
+            o = _flip(pts, tris, nbr, t, e, True)
+            if o < 0:
+                continue
+            flips += 1
+            if flips > max_flips:
+                return -1
+            for s in (t, o):
+                if not queued[s]:
+                    queued[s] = True
+                    queue[tail] = s
+                    tail = (tail + 1) % cap
+                    size += 1
+            break  # t changed: its sides are checked again when it comes round
+    return flips

@@ -63,11 +63,12 @@ class BoundaryConfig:
                              doc="ghosts with x <= x_min + wall_zone are rear (wall) ghosts")
     triangulator: str = param("auto", choices=("auto", "triangle", "qhull"),
                               doc="Delaunay backend")
-    tessellation: str = param("insert", choices=("insert", "rebuild"),
-                              doc="insert: the ghosts are inserted into the cells' Delaunay "
-                                  "triangulation (one triangulation per step); rebuild: cells "
-                                  "and ghosts are triangulated again from scratch. Same "
-                                  "tessellation to round-off")
+    tessellation: str = param("track", choices=("track", "insert", "rebuild"),
+                              doc="track: the cells' Delaunay triangulation is kept from step "
+                                  "to step (repaired by edge flips) and the ghosts are inserted "
+                                  "into it; insert: the cells are triangulated afresh every "
+                                  "step, the ghosts inserted; rebuild: cells and ghosts are "
+                                  "triangulated from scratch. Same tessellation to round-off")
 
 
 @attrs.frozen

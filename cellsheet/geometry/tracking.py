@@ -1,0 +1,162 @@
+"""The cells' Delaunay mesh kept from one step to the next.
+
+Cells move a small fraction of their size per step, so last step's triangulation is almost
+right: it is repaired by edge flips (``kernels.repair``) and new points (daughters, cells
+that came near the seam and need an image) are inserted (``kernels.insert_points``); only when
+that cannot work (a fold, cells removed, the sheet outgrowing the frame, too many stale
+images) is it triangulated from scratch. The result is the Delaunay triangulation of its
+points, so every product equals the one from scratch to round-off (tested).
+
+Each tracked point is a copy of one cell shifted by a multiple of the strip height, followed
+continuously through wraps. Images are added when a cell comes within the margin of the seam
+and kept when it leaves (a true periodic copy changes nothing in the strip); they are dropped
+at the next rebuild, which happens when they exceed a fifth of the cells.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import kernels
+from .triangulation import delaunay_adjacency
+
+
+class MeshTracker:
+    """Maintains the cells' mesh of one boundary across steps (see the module doc)."""
+
+    STALE_FRACTION = 0.2
+
+    def __init__(self, boundary):
+        self.boundary = boundary
+        self._src = None  # cell row of each tracked point
+        self.rebuilds = 0
+        self.repairs = 0
+        self.flips = 0
+
+    # -- the mesh for new positions -----------------------------------------------------------
+    def mesh(self, positions: np.ndarray, ids: np.ndarray):
+        """The cells' mesh (a ``CellMesh``) for ``positions``, repaired if possible."""
+        from ..boundary import CellMesh
+
+        n = len(positions)
+        if not self._update(positions, ids) or np.count_nonzero(self._wind == 0) != n:
+            self._rebuild(positions, ids)
+        # output order: the copy of each cell inside the strip first (row order), then the
+        # other images, then the frame
+        k = len(self._src)
+        original = np.flatnonzero(self._wind == 0)
+        is_orig = np.zeros(k, dtype=bool)
+        is_orig[original] = True
+        order = np.empty(k + 4, dtype=np.int64)
+        order[self._src[original]] = original
+        rest = np.flatnonzero(~is_orig)
+        order[n:k] = rest
+        order[k:] = np.arange(k, k + 4)
+        label = np.empty(k + 4, dtype=np.int64)
+        label[order] = np.arange(k + 4)
+        pts = self._pts[order]
+        tris = label[self._tris]
+        source = np.concatenate([self._src[order[:k]], np.full(4, -1)])
+        return CellMesh(pts, source, tris, self._nbr.copy(), (k, k + 4))
+
+    def _required(self, positions: np.ndarray):
+        """(cell, winding) of every copy the strip needs: each cell, and its image across the
+        seam when it is within the margin (a copy of winding w sits at y + w L_y)."""
+        b = self.boundary
+        n = len(positions)
+        y = positions[:, 1]
+        m = b.margin
+        lo = np.flatnonzero(y < m)
+        hi = np.flatnonzero(y >= b.height - m)
+        src = np.concatenate([np.arange(n), lo, hi])
+        wind = np.concatenate([np.zeros(n, np.int64), np.ones(len(lo), np.int64),
+                               np.full(len(hi), -1, np.int64)])
+        return src, wind
+
+    def _copies(self, positions, src, wind):
+        out = positions[src].copy()
+        out[:, 1] += wind * self.boundary.height
+        return out
+
+    def _rebuild(self, positions: np.ndarray, ids: np.ndarray) -> None:
+        b = self.boundary
+        src, wind = self._required(positions)
+        ext = self._copies(positions, src, wind)
+        span = b.alpha_radius * 2.0 + b.r_offset + b.ghost_spacing
+        lo = ext.min(axis=0) if len(ext) else np.zeros(2)
+        hi = ext.max(axis=0) if len(ext) else np.zeros(2)
+        centre = 0.5 * (lo + hi)
+        half = 0.5 * float(np.max(hi - lo)) + 4.0 * span + 10.0
+        frame = centre + half * np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
+        # rebuild before any point (or a ghost, within `span` of the cells) nears the frame
+        self._inner = (centre - half + 2.0 * span, centre + half - 2.0 * span)
+        self._src, self._wind = src, wind
+        self._pts = np.concatenate([ext, frame])
+        self._tris, self._nbr = delaunay_adjacency(self._pts, b.backend)
+        self._ids = np.array(ids, copy=True)
+        self._last_y = positions[:, 1].copy()
+        self.rebuilds += 1
+
+    def _update(self, positions: np.ndarray, ids: np.ndarray) -> bool:
+        """Move, repair and extend the mesh in place; False when a rebuild is needed."""
+        if self._src is None:
+            return False
+        n_old = len(self._ids)
+        n = len(positions)
+        if n < n_old or not np.array_equal(ids[:n_old], self._ids) or len(self._tris) == 0:
+            return False
+        b = self.boundary
+        h = b.height
+        # follow wraps: a copy keeps moving continuously, its winding absorbs the jump
+        jump = positions[:n_old, 1] - self._last_y
+        wrapped = np.flatnonzero(np.abs(jump) > 0.5 * h)
+        if len(wrapped):
+            delta = np.zeros(n_old, np.int64)
+            delta[wrapped] = -np.round(jump[wrapped] / h).astype(np.int64)
+            self._wind = self._wind + delta[self._src]
+        k = len(self._src)
+        moved = self._copies(positions, self._src, self._wind)
+        if len(moved) and ((moved < self._inner[0]).any() or (moved > self._inner[1]).any()):
+            return False
+        # copies the strip needs and the mesh lacks: daughters, cells that neared the seam
+        need_src, need_wind = self._required(positions)
+        if np.abs(self._wind).max(initial=0) > 6:  # a copy that went round and round
+            return False
+        have = self._src * 16 + self._wind + 8  # (cell, winding) as one integer
+        missing = np.flatnonzero(~np.isin(need_src * 16 + need_wind + 8, have))
+        stale = k - (len(need_src) - len(missing))
+        if stale > self.STALE_FRACTION * max(n, 1):
+            return False
+        pts = np.concatenate([moved, self._pts[k:]])  # the frame stays put
+        tris, nbr = self._tris, self._nbr
+        m = len(tris)
+        flips = kernels.repair(pts, tris, nbr, m, 50 * m + 100)
+        if flips < 0:
+            return False
+        if len(missing):
+            add_src = need_src[missing]
+            add_wind = need_wind[missing]
+            new = self._copies(positions, add_src, add_wind)
+            # new points go after the frame, so the frame keeps rows k..k+3 until relabelled
+            pts_all = np.concatenate([pts, new])
+            t2 = np.empty((m + 2 * len(new), 3), dtype=np.int64)
+            n2 = np.empty_like(t2)
+            t2[:m], n2[:m] = tris, nbr
+            made = kernels.insert_points(pts_all, t2, n2, m, len(pts))
+            if made < 0:
+                return False
+            # move the frame rows to the end again: relabel the new points before it
+            a = len(new)
+            relabel = np.arange(len(pts_all))
+            relabel[k:k + 4] = np.arange(k + a, k + a + 4)
+            relabel[k + 4:] = np.arange(k, k + a)
+            tris, nbr = relabel[t2[:made]], n2[:made]
+            pts = np.concatenate([pts[:k], new, pts[k:]])
+            self._src = np.concatenate([self._src, add_src])
+            self._wind = np.concatenate([self._wind, add_wind])
+        self._pts, self._tris, self._nbr = pts, np.ascontiguousarray(tris), nbr
+        self._ids = np.array(ids, copy=True)
+        self._last_y = positions[:, 1].copy()
+        self.repairs += 1
+        self.flips += flips
+        return True

@@ -1,0 +1,91 @@
+"""The cells' mesh kept from step to step (cellsheet.geometry.tracking) against a tessellation
+from scratch: after flips, insertions and wraps every product must be the same to the last
+bit (the products are summed in an order that depends on coordinates only)."""
+
+from __future__ import annotations
+
+import attrs
+import numpy as np
+from hypothesis import given
+from hypothesis import strategies as st
+
+from cellsheet import Boundary, Geometry
+from cellsheet.geometry.tracking import MeshTracker
+
+from conftest import DYNAMICS, NOISE, PROPERTY, lattice, make_sim
+
+
+def assert_same(fast: Geometry, slow: Geometry) -> None:
+    np.testing.assert_array_equal(fast.areas, slow.areas)
+    np.testing.assert_array_equal(fast.centroids, slow.centroids)
+    np.testing.assert_array_equal(fast.front_ghosts, slow.front_ghosts)
+    np.testing.assert_array_equal(fast.vertices.point, slow.vertices.point)
+    a, b = fast.neighbours, slow.neighbours
+    np.testing.assert_array_equal(a.i, b.i)
+    np.testing.assert_array_equal(a.j, b.j)
+    np.testing.assert_array_equal(a.separation, b.separation)
+    np.testing.assert_array_equal(a.edge_length, b.edge_length)
+
+
+def scratch(geo: Geometry, tessellation: str = "insert") -> Geometry:
+    """The same configuration with the cells triangulated afresh ("insert": the ghosts are
+    inserted in the same order, so even cocircular ties come out alike; "rebuild": all of it
+    by the triangulator, which may resolve ties otherwise, so agreement is to round-off)."""
+    return Geometry(geo.positions, attrs.evolve(geo.boundary, tessellation=tessellation),
+                    ids=geo.ids)
+
+
+def assert_close(fast: Geometry, slow: Geometry) -> None:
+    np.testing.assert_allclose(fast.areas, slow.areas, rtol=0, atol=1e-11)
+    np.testing.assert_allclose(fast.front_ghosts, slow.front_ghosts, rtol=0, atol=1e-11)
+    real_a, real_b = fast.neighbours.edge_length > 1e-7, slow.neighbours.edge_length > 1e-7
+    np.testing.assert_array_equal(fast.neighbours.j[real_a], slow.neighbours.j[real_b])
+
+
+def test_a_run_with_divisions_keeps_its_mesh_and_matches_from_scratch():
+    rules = DYNAMICS + NOISE + ["division", "division_timer", "area_gate"]
+    sim = make_sim(rules, columns=10, rows=10, steps=400,
+                   params={"division_timer": {"initial_max": 1.0, "mean_cycle": 3.0}})
+    n0 = len(sim.tissue)
+    for _ in range(8):
+        sim.run(50)
+        assert_same(sim.geometry, scratch(sim.geometry))
+        assert_close(sim.geometry, scratch(sim.geometry, "rebuild"))
+    tracker = sim._tracker
+    assert len(sim.tissue) > n0  # daughters were inserted into the kept mesh
+    assert tracker.repairs > 10 * tracker.rebuilds  # it is really kept, not rebuilt
+    assert tracker.flips > 0
+
+
+@PROPERTY
+@given(st.integers(0, 2**32 - 1), st.floats(0.0, 0.6), st.integers(0, 4))
+def test_moves_wraps_and_new_cells_match_from_scratch(seed, step, new_cells):
+    """Random jiggles up to `step` µm (enough to fold flat triangles along the hull), a drift
+    in y that carries cells across the seam, and cells appended mid-way."""
+    rng = np.random.default_rng(seed)
+    pts, height = lattice(6, 6, jitter=0.1, seed=seed % 1000)
+    b = Boundary(height=height)
+    tracker = MeshTracker(b)
+    ids = np.arange(len(pts))
+    for k in range(6):
+        pts = pts + rng.normal(0.0, step, pts.shape) + (0.0, 0.7)
+        pts[:, 1] = np.mod(pts[:, 1], height)
+        pts[:, 0] = np.maximum(pts[:, 0], 0.5)
+        if k == 3 and new_cells:
+            rows = rng.choice(len(pts), new_cells, replace=False)
+            pts = np.concatenate([pts, pts[rows] + rng.normal(0.0, 0.5, (new_cells, 2))])
+            pts[:, 1] = np.mod(pts[:, 1], height)
+            ids = np.arange(len(pts))
+        fast = Geometry(pts, b, ids=ids, tracker=tracker)
+        assert_same(fast, scratch(fast))
+
+
+def test_removed_cells_rebuild_the_mesh():
+    pts, height = lattice(6, 6, jitter=0.1)
+    b = Boundary(height=height)
+    tracker = MeshTracker(b)
+    Geometry(pts, b, tracker=tracker).areas
+    keep = np.arange(1, len(pts))
+    fast = Geometry(pts[keep], b, ids=keep, tracker=tracker)
+    assert_same(fast, scratch(fast))
+    assert tracker.rebuilds == 2
