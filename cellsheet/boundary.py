@@ -164,8 +164,9 @@ class Boundary:
         g = g[~_too_close(g, segments, lonely, r)]
         g = _clear_edges(g, segments)
         # in an order set by the coordinates alone: the ghosts are inserted into the cells'
-        # mesh in this order, so a kept mesh and a fresh one resolve cocircular ties alike
-        g = g[np.lexsort((g[:, 1], g[:, 0]))]
+        # mesh in this order, so a kept mesh and a fresh one resolve cocircular ties alike;
+        # and one that keeps consecutive ghosts close, so each insertion's walk is short
+        g = g[np.lexsort((g[:, 0], g[:, 1], np.floor(g[:, 0] / 20.0)))]  # along y, in x bands
         front = g[:, 0] > self.x_min + self.wall_zone
         return Ghosts(g, front, segments, mesh)
 

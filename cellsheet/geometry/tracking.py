@@ -47,17 +47,18 @@ class MeshTracker:
         original = np.flatnonzero(self._wind == 0)
         is_orig = np.zeros(k, dtype=bool)
         is_orig[original] = True
-        order = np.empty(k + 4, dtype=np.int64)
+        f = len(self._pts) - k  # anchors and frame
+        order = np.empty(k + f, dtype=np.int64)
         order[self._src[original]] = original
         rest = np.flatnonzero(~is_orig)
         order[n:k] = rest
-        order[k:] = np.arange(k, k + 4)
-        label = np.empty(k + 4, dtype=np.int64)
-        label[order] = np.arange(k + 4)
+        order[k:] = np.arange(k, k + f)
+        label = np.empty(k + f, dtype=np.int64)
+        label[order] = np.arange(k + f)
         pts = self._pts[order]
         tris = label[self._tris]
-        source = np.concatenate([self._src[order[:k]], np.full(4, -1)])
-        return CellMesh(pts, source, tris, self._nbr.copy(), (k, k + 4))
+        source = np.concatenate([self._src[order[:k]], np.full(f, -1)])
+        return CellMesh(pts, source, tris, self._nbr.copy(), (k, k + f))
 
     def _required(self, positions: np.ndarray):
         """(cell, winding) of every copy the strip needs: each cell, and its image across the
@@ -82,16 +83,11 @@ class MeshTracker:
         b = self.boundary
         src, wind = self._required(positions)
         ext = self._copies(positions, src, wind)
-        span = b.alpha_radius * 2.0 + b.r_offset + b.ghost_spacing
         lo = ext.min(axis=0) if len(ext) else np.zeros(2)
         hi = ext.max(axis=0) if len(ext) else np.zeros(2)
-        centre = 0.5 * (lo + hi)
-        half = 0.5 * float(np.max(hi - lo)) + 4.0 * span + 10.0
-        frame = centre + half * np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
-        # rebuild before any point (or a ghost, within `span` of the cells) nears the frame
-        self._inner = (centre - half + 2.0 * span, centre + half - 2.0 * span)
+        anchors, frame, self._inner = _anchors_and_frame(lo, hi, b)
         self._src, self._wind = src, wind
-        self._pts = np.concatenate([ext, frame])
+        self._pts = np.concatenate([ext, anchors, frame])
         self._tris, self._nbr = delaunay_adjacency(self._pts, b.backend)
         self._ids = np.array(ids, copy=True)
         self._last_y = positions[:, 1].copy()
@@ -137,7 +133,7 @@ class MeshTracker:
             add_src = need_src[missing]
             add_wind = need_wind[missing]
             new = self._copies(positions, add_src, add_wind)
-            # new points go after the frame, so the frame keeps rows k..k+3 until relabelled
+            # new points go after the frame, so the frame keeps its rows until relabelled
             pts_all = np.concatenate([pts, new])
             t2 = np.empty((m + 2 * len(new), 3), dtype=np.int64)
             n2 = np.empty_like(t2)
@@ -147,9 +143,10 @@ class MeshTracker:
                 return False
             # move the frame rows to the end again: relabel the new points before it
             a = len(new)
+            f = len(pts) - k
             relabel = np.arange(len(pts_all))
-            relabel[k:k + 4] = np.arange(k + a, k + a + 4)
-            relabel[k + 4:] = np.arange(k, k + a)
+            relabel[k:k + f] = np.arange(k + a, k + a + f)
+            relabel[k + f:] = np.arange(k, k + a)
             tris, nbr = relabel[t2[:made]], n2[:made]
             pts = np.concatenate([pts[:k], new, pts[k:]])
             self._src = np.concatenate([self._src, add_src])
@@ -160,3 +157,33 @@ class MeshTracker:
         self.repairs += 1
         self.flips += flips
         return True
+
+
+def _anchors_and_frame(lo: np.ndarray, hi: np.ndarray, b):
+    """Fixed points around the box [lo, hi] of the copies: a ring of anchors one alpha
+    diameter and a little more outside it, every alpha_radius, and four far frame corners.
+
+    Without the anchors the cells along the wall, nearly collinear, would sit on the hull in
+    flat triangles that fold whenever the middle cell moves a hair; with them each such cell
+    is joined to the anchors by well-shaped triangles. The anchors change no triangle of the
+    alpha complex (they are more than 2 alpha_radius from every cell, so no circle of radius
+    alpha_radius through cells reaches them, and any triangle with an anchor is wider than
+    that) and no cell's Voronoi region (the ghosts, within r_offset + alpha_radius of the
+    sheet, close every cell first). Returns (anchors, frame, (inner_lo, inner_hi)): the
+    mesh must be rebuilt once a copy leaves the inner box."""
+    a = float(b.alpha_radius)
+    gap = 2.0 * a + 20.0
+    alo, ahi = lo - gap, hi + gap
+    nx = max(2, int(np.ceil((ahi[0] - alo[0]) / a)) + 1)
+    ny = max(2, int(np.ceil((ahi[1] - alo[1]) / a)) + 1)
+    xs = np.linspace(alo[0], ahi[0], nx)
+    ys = np.linspace(alo[1], ahi[1], ny)[1:-1]
+    anchors = np.concatenate([np.column_stack([xs, np.full(nx, alo[1])]),
+                              np.column_stack([xs, np.full(nx, ahi[1])]),
+                              np.column_stack([np.full(len(ys), alo[0]), ys]),
+                              np.column_stack([np.full(len(ys), ahi[0]), ys])])
+    centre = 0.5 * (lo + hi)
+    half = 0.5 * float(np.max(ahi - alo)) + 4.0 * (2.0 * a + b.r_offset + b.ghost_spacing)
+    frame = centre + half * np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
+    keep_out = 2.0 * a + 2.0  # rebuild before a copy comes this near the anchors
+    return anchors, frame, (alo + keep_out, ahi - keep_out)
