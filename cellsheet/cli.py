@@ -170,11 +170,7 @@ def _run(args) -> int:
         if png is not None:
             print(f"figure: {png}")
     if args.profile:
-        total = sum(v for k, v in sim.profile.items() if not k.startswith("rule:"))
-        print("phase            seconds   share")
-        for k, v in sorted(sim.profile.items(), key=lambda kv: -kv[1]):
-            share = f"{100 * v / total:5.1f}%" if total and not k.startswith("rule:") else ""
-            print(f"{k:<16} {v:8.3f}  {share}")
+        print(sim.profile_report(max(sim.step_index - first_step, 0) or None))
     return 0
 
 

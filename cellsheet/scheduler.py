@@ -20,6 +20,12 @@ from .initial import hexagonal_sheet, read_positions
 from .scene import Scene
 from .tissue import Tissue
 
+# Hooks whose results leave the motility equation: a rule providing one of them that lists
+# "motility" in its ``reads`` makes the run integrate motility (see ``integrates_motility``).
+MOTILITY_CONSUMERS = ("cellsheet_velocity_drift", "cellsheet_integrate",
+                      "cellsheet_division_gate", "cellsheet_division_place",
+                      "cellsheet_observe")
+
 
 class Simulation:
     """A configured run of one scene.
@@ -48,6 +54,7 @@ class Simulation:
         self.tissue = Tissue(positions)
         self._geometry: Geometry | None = None
         self._geometry_version = -1
+        self._plan: dict = {}
 
         # -- rules of this scene, nothing more ------------------------------------------
         self.pm = make_manager()
@@ -124,6 +131,7 @@ class Simulation:
                                   f"known: {', '.join(PRODUCTS)}")
         register(self.pm, rule, name)
         self.rules[name] = rule
+        self._plan = {}  # what the run computes and calls (below) is decided again
 
     def add_rule(self, rule) -> None:
         """Register a custom rule object after construction (before the first step)."""
@@ -135,6 +143,7 @@ class Simulation:
         impls = self._impls("cellsheet_setup")
         self._call([i for i in impls if self.pm.get_plugin(i.plugin_name) is rule],
                    sim=self, tissue=self.tissue)
+        self._plan = {}
         self.dividing = self.dividing or bool(providers(self.pm, "cellsheet_division_gate"))
         check_contracts(self.pm, self.dividing)
         check_pending(self.pm)
@@ -177,44 +186,75 @@ class Simulation:
     # -- the step ---------------------------------------------------------------------------
     def step(self) -> None:
         """Advance one time step through every phase."""
-        clock = _time.perf_counter
         self._substep(self.dt, 0)
         self.step_index += 1
-        t3 = clock()
         if self.dividing:
-            self._divide()
-        t4 = clock()
-        self.profile["division"] += t4 - t3
+            self._timed(self._divide, "division")
         self._observe()
-        self.profile["observe"] += clock() - t4
+
+    def _timed(self, fn, phase: str, *args) -> None:
+        """``fn(*args)``, its time under ``phase`` less what went to ``phase:geometry``."""
+        profile, clock = self.profile, _time.perf_counter
+        g0, t = profile[phase + ":geometry"], clock()
+        fn(*args)
+        profile[phase] += clock() - t - (profile[phase + ":geometry"] - g0)
+
+    def _hook(self, hook: str, firstresult: bool = False, **kwargs):
+        """Call ``hook``: through pluggy, or, when profiling, one implementation at a time in
+        pluggy's order, each timed under ``rule:NAME:HOOK``. ``firstresult`` stops at the
+        first result that is not None, as pluggy does for such hooks."""
+        if not self.profiling:
+            return getattr(self.pm.hook, hook)(**kwargs)
+        clock, out = _time.perf_counter, []
+        for impl in self._impls(hook):
+            t = clock()
+            res = impl.function(*[kwargs[a] for a in impl.argnames])
+            self.profile[f"rule:{impl.plugin_name}:{hook[10:]}"] += clock() - t
+            if firstresult and res is not None:
+                return res
+            out.append(res)
+        return None if firstresult else out
+
+    def _compute(self, geo: Geometry, names, phase: str) -> None:
+        """Compute the products ``names`` of ``geo`` now, timed under ``phase``."""
+        t = _time.perf_counter()
+        for need in names:
+            getattr(geo, need)
+        self.profile[phase] += _time.perf_counter() - t
 
     def _substep(self, dt: float, depth: int) -> None:
         """geometry -> drifts -> integrate -> advance -> constrain -> wrap -> guard.
 
         With ``run.adaptive`` a step that trips the guard is undone and redone as two steps of
         half the size (at most ``run.max_halvings`` times)."""
-        tissue, hook = self.tissue, self.pm.hook
+        tissue, profile = self.tissue, self.profile
         clock = _time.perf_counter
-        t0 = clock()
         geo = self.geometry
-        for need in self._step_needs:
-            getattr(geo, need)
+        self._compute(geo, self._step_needs, "geometry")
         self._sync_area(geo)
-        t1 = clock()
-        self.profile["geometry"] += t1 - t0
 
+        t1 = clock()
         n = len(tissue)
         dv = self._summed("cellsheet_velocity_drift", n, geo)
-        dm = self._summed("cellsheet_motility_drift", n, geo)
+        if self.integrates_motility:
+            dm = self._summed("cellsheet_motility_drift", n, geo)
+        else:  # nothing reads motility outside its own equation: it is not integrated
+            dm = None if self._plan_get("dm_optional") else np.zeros((n, 2))
         t2 = clock()
-        self.profile["drifts"] += t2 - t1
+        profile["drifts"] += t2 - t1
 
         adaptive = self.scene.run.adaptive and depth < self.scene.run.max_halvings
         saved = tissue.snapshot() if adaptive else None
         before = tissue.position.copy()
-        hook.cellsheet_integrate(sim=self, tissue=tissue, dv=dv, dm=dm, dt=dt)
-        hook.cellsheet_advance(sim=self, tissue=tissue, dt=dt)
-        hook.cellsheet_constrain(sim=self, tissue=tissue)
+        self._hook("cellsheet_integrate", True, sim=self, tissue=tissue, dv=dv, dm=dm, dt=dt)
+        t3 = clock()
+        self._hook("cellsheet_advance", sim=self, tissue=tissue, dt=dt)
+        t4 = clock()
+        self._hook("cellsheet_constrain", sim=self, tissue=tissue)
+        t5 = clock()
+        profile["integrate"] += t3 - t2
+        profile["advance"] += t4 - t3
+        profile["constrain"] += t5 - t4
         self.boundary.wrap(tissue.position)
         tissue.touch()
         try:
@@ -226,12 +266,12 @@ class Simulation:
                 tissue[name] = col
             tissue.touch()
             self._geometry, self._geometry_version = geo, tissue.version
-            self.profile["integrate"] += clock() - t2
+            profile["wrap+guard"] += clock() - t5
             self.substeps_taken += 1
             self._substep(0.5 * dt, depth + 1)
             self._substep(0.5 * dt, depth + 1)
             return
-        self.profile["integrate"] += clock() - t2
+        profile["wrap+guard"] += clock() - t5
 
     def _summed(self, hookname: str, n: int, geo: Geometry) -> np.ndarray:
         total = np.zeros((n, 2))
@@ -246,7 +286,8 @@ class Simulation:
                                       f"{hookname}; expected ({n}, 2)")
                 total += out
             if self.profiling:
-                self.profile["rule:" + impl.plugin_name] += _time.perf_counter() - t
+                self.profile[f"rule:{impl.plugin_name}:{hookname[10:]}"] += \
+                    _time.perf_counter() - t
         return total
 
     def _guard(self, before: np.ndarray, geo: Geometry, dt: float) -> None:
@@ -289,12 +330,19 @@ class Simulation:
                    or "geometry" in i.argnames)
         mask = np.ones(len(tissue), dtype=bool)
         geo = None
+        clock = _time.perf_counter
         for impl in impls:
             plugin = self.pm.get_plugin(impl.plugin_name)
-            if (getattr(plugin, "needs", ()) or "geometry" in impl.argnames) and geo is None:
+            needs = getattr(plugin, "needs", ())
+            if (needs or "geometry" in impl.argnames) and geo is None:
                 geo = self.geometry
+            if needs:
+                self._compute(geo, needs, "division:geometry")
+            t = clock()
             allowed = impl.function(*[{"sim": self, "tissue": tissue, "geometry": geo}[a]
                                       for a in impl.argnames])
+            if self.profiling:
+                self.profile[f"rule:{impl.plugin_name}:division_gate"] += clock() - t
             allowed = np.asarray(allowed, dtype=bool)
             if allowed.shape != mask.shape:
                 raise PluginError(f"rule '{impl.plugin_name}' returned a gate of shape "
@@ -304,13 +352,14 @@ class Simulation:
                 return
         mothers = np.flatnonzero(mask)
         geo = self.geometry
-        daughters_at = self.pm.hook.cellsheet_division_place(sim=self, tissue=tissue,
-                                                             geometry=geo, mothers=mothers)
+        self._compute(geo, self._plan_get("place_needs"), "division:geometry")
+        daughters_at = self._hook("cellsheet_division_place", True, sim=self, tissue=tissue,
+                                  geometry=geo, mothers=mothers)
         daughters_at = np.asarray(daughters_at, dtype=np.float64).reshape(len(mothers), 2)
         self.boundary.wrap(daughters_at)
         daughters = tissue.divide(mothers, daughters_at, self.time)
-        self.pm.hook.cellsheet_divided(sim=self, tissue=tissue, mothers=mothers,
-                                       daughters=daughters)
+        self._hook("cellsheet_divided", sim=self, tissue=tissue, mothers=mothers,
+                   daughters=daughters)
 
     # -- observers --------------------------------------------------------------------------
     def _due_observers(self, final: bool = False):
@@ -328,24 +377,82 @@ class Simulation:
             regular = {impl.plugin_name for impl, _ in self._due_observers()}
             due = [(i, p) for i, p in due if i.plugin_name not in regular]
         if not due:
-            return
+            return  # observers that are not due cost nothing, not even a geometry
+        self._timed(self._observe_due, "observe", due)
+
+    def _observe_due(self, due) -> None:
         geo = self.geometry
-        for _, plugin in due:
-            for need in getattr(plugin, "needs", ()):
-                getattr(geo, need)
+        self._compute(geo, self.needs(plugin for _, plugin in due), "observe:geometry")
         self._sync_area(geo)
-        self._call([impl for impl, _ in due], sim=self, tissue=self.tissue, geometry=geo)
+        clock = _time.perf_counter
+        for impl, _ in due:
+            t = clock()
+            self._call([impl], sim=self, tissue=self.tissue, geometry=geo)
+            if self.profiling:
+                self.profile[f"rule:{impl.plugin_name}:observe"] += clock() - t
+
+    # -- what this run computes and calls ---------------------------------------------------
+    def _plan_get(self, key: str):
+        """Decisions fixed for the run by its rules (recomputed when a rule is added)."""
+        plan = self._plan
+        if not plan:
+            def rules_of(hook):
+                return [self.pm.get_plugin(i.plugin_name) for i in self._impls(hook)]
+
+            readers = []
+            for hook in MOTILITY_CONSUMERS:
+                for impl in self._impls(hook):
+                    rule = self.pm.get_plugin(impl.plugin_name)
+                    if "motility" in (getattr(rule, "reads", None) or ()) \
+                            and impl.plugin_name not in readers:
+                        readers.append(impl.plugin_name)
+            if "motility" in self.reads:
+                readers.append("sim.reads")
+            plan["motility_readers"] = tuple(readers)
+            drift_hooks = ["cellsheet_velocity_drift"] + (
+                ["cellsheet_motility_drift"] if readers else [])
+            plan["step_needs"] = self.needs(r for h in drift_hooks for r in rules_of(h))
+            plan["place_needs"] = self.needs(rules_of("cellsheet_division_place"))
+            plan["dm_optional"] = all(bool(getattr(r, "motility_optional", False))
+                                      for r in rules_of("cellsheet_integrate"))
+        return plan[key]
+
+    @property
+    def reads(self) -> frozenset:
+        """Tissue state the caller reads from Python, outside any rule: set
+        ``sim.reads = {"motility"}`` before the first step to keep motility integrated in a
+        run where no rule reads it (e.g. to test a motility rule on its own)."""
+        return getattr(self, "_caller_reads", frozenset())
+
+    @reads.setter
+    def reads(self, value) -> None:
+        if self.step_index:
+            raise PluginError("sim.reads can only be set before the first step")
+        self._caller_reads = frozenset(value)
+        self._plan = {}
+
+    @property
+    def motility_readers(self) -> tuple[str, ...]:
+        """Rules that read motility outside the motility equation: active rules that provide
+        one of ``MOTILITY_CONSUMERS`` and list ``"motility"`` in their ``reads`` (and
+        ``"sim.reads"`` when the caller asked for it)."""
+        return self._plan_get("motility_readers")
+
+    @property
+    def integrates_motility(self) -> bool:
+        """Whether this run integrates the motility equation. When no rule reads motility
+        outside it (``motility_readers`` is empty, e.g. κ = 0 without output), the motility
+        drifts are not called, their geometry products are not computed, and the integrator
+        gets ``dm=None`` (zeros for an integrator without ``motility_optional``), so
+        motility keeps its values; ``advance``, ``constrain`` and ``divided`` still run, so
+        the random stream and the positions are those of the integrated run."""
+        return bool(self._plan_get("motility_readers"))
 
     @property
     def _step_needs(self) -> set[str]:
-        """Products the drift rules read every step (observers ask on their own steps)."""
-        cached = getattr(self, "_step_needs_cache", None)
-        if cached is None:
-            rules = [self.pm.get_plugin(i.plugin_name) for hook in
-                     ("cellsheet_velocity_drift", "cellsheet_motility_drift")
-                     for i in self._impls(hook)]
-            cached = self._step_needs_cache = self.needs(rules)
-        return cached
+        """Products the drift rules called this run read every step (observers ask on their
+        own steps; the motility drifts count only when motility is integrated)."""
+        return self._plan_get("step_needs")
 
     # -- running ----------------------------------------------------------------------------
     def run(self, steps: int | None = None, progress: bool = False) -> "Simulation":
@@ -412,3 +519,44 @@ class Simulation:
         self.step_index = int(state["step"])
         self.rng.bit_generator.state = state["rng"]
         self._geometry = None
+
+    # -- profile ----------------------------------------------------------------------------
+    def profile_report(self, steps: int | None = None) -> str:
+        """``sim.profile`` as two tables: seconds per phase (with its share and, given
+        ``steps``, ms per step), then seconds per rule and hook for every hook of every
+        rule a step calls ("not called" for those it never did; per-rule times exist only
+        while ``sim.profiling`` is true)."""
+        prof = self.profile
+        per = f"{'ms/step':>9}" if steps else ""
+        total = sum(prof.get(k, 0.0) for k in PHASES)
+        lines = [f"{'phase':<20}{'seconds':>9}{'share':>8}{per}"]
+        for k in PHASES + ("total",):
+            v = total if k == "total" else prof.get(k, 0.0)
+            share = f"{100 * v / total:7.1f}%" if total else f"{'':>8}"
+            ms = f"{1e3 * v / steps:9.3f}" if steps else ""
+            lines.append(f"{k:<20}{v:9.3f}{share}{ms}")
+        lines.append("")
+        lines.append(f"{'rule':<20}{'hook':<16}{'seconds':>9}{per}")
+        for name in self.rules:
+            for hook in STEP_HOOKS:
+                if name not in providers(self.pm, hook):
+                    continue
+                key = f"rule:{name}:{hook[10:]}"
+                if key in prof:
+                    ms = f"{1e3 * prof[key] / steps:9.3f}" if steps else ""
+                    lines.append(f"{name:<20}{hook[10:]:<16}{prof[key]:9.3f}{ms}")
+                else:
+                    lines.append(f"{name:<20}{hook[10:]:<16}{'not called':>9}")
+        readers = self.motility_readers
+        lines.append("")
+        lines.append("motility: " + (f"integrated (read by {', '.join(readers)})" if readers
+                                     else "not integrated (no rule or observer reads it)"))
+        return "\n".join(lines)
+
+
+# the keys of sim.profile for the phases of a step, in step order; they add up to its time
+PHASES = ("geometry", "drifts", "integrate", "advance", "constrain", "wrap+guard",
+          "division:geometry", "division", "observe:geometry", "observe")
+STEP_HOOKS = ("cellsheet_velocity_drift", "cellsheet_motility_drift", "cellsheet_integrate",
+              "cellsheet_advance", "cellsheet_constrain", "cellsheet_division_gate",
+              "cellsheet_division_place", "cellsheet_divided", "cellsheet_observe")

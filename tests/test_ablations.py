@@ -33,8 +33,19 @@ def load(name: str, *overrides):
     return cellsheet.load_scene(path, list(overrides))
 
 
-def run(name: str, steps: int, *overrides):
-    return cellsheet.Simulation(load(name, *SMALL, *overrides)).run(steps)
+def run(name: str, steps: int, *overrides, observers=()):
+    return cellsheet.Simulation(load(name, *SMALL, *overrides), observers=observers).run(steps)
+
+
+class WatchMotility(cellsheet.Rule):
+    """An observer that reads motility, so a κ = 0 run still integrates it."""
+
+    name = "watch_motility"
+    reads = frozenset({"motility"})
+
+    @cellsheet.hookimpl
+    def cellsheet_observe(self, tissue):
+        pass
 
 
 def test_the_four_ablations_exist():
@@ -75,8 +86,10 @@ def test_ablation_headers_name_the_papers_figures():
 # -- kappa = 0: velocities no longer depend on motility --------------------------------------
 def test_kappa0_velocity_does_not_depend_on_motility():
     steps = 20
-    a = run("kappa0", steps)
-    b = run("kappa0", steps, "rules.ou_noise.sigma0=0.5", "rules.front_bias.D=10.0")
+    a = run("kappa0", steps, observers=[WatchMotility()])
+    b = run("kappa0", steps, "rules.ou_noise.sigma0=0.5", "rules.front_bias.D=10.0",
+            observers=[WatchMotility()])
+    assert a.integrates_motility and b.integrates_motility
     # the motility changed a lot ...
     assert not np.allclose(a.tissue.motility, b.tissue.motility, atol=1e-3)
     # ... and the velocities did not change at all (same random stream, no coupling)

@@ -121,6 +121,7 @@ def test_noise_drift_is_sigma_times_eta_of_the_start_of_the_step():
     sim = make_sim(["euler_maruyama", "ou_noise"],
                    params={"ou_noise": {"sigma0": 1.3, "rho0": 0.12, "tau": 0.3}},
                    columns=5, rows=6, jitter=0.1)
+    sim.reads = {"motility"}  # no rule reads motility here: the test does
     t = sim.tissue
     eta0 = t["eta"].copy()
     assert np.ptp(eta0) > 0, "stationary start draws η(0)"

@@ -38,14 +38,19 @@ def cellsheet_velocity_drift(sim, tissue, geometry):
 
 @hookspec
 def cellsheet_motility_drift(sim, tissue, geometry):
-    """A contribution (N, 2) to dm/dt, evaluated on the state at the start of the step."""
+    """A contribution (N, 2) to dm/dt, evaluated on the state at the start of the step.
+    Not called in a run that does not integrate motility (``Simulation.integrates_motility``)."""
 
 
 # -- integration ------------------------------------------------------------------------------
 @hookspec(firstresult=True)
 def cellsheet_integrate(sim, tissue, dv, dm, dt):
     """Advance position, velocity and motility by one step from the summed drifts.
-    Exactly one provider; return any non-None value (pluggy stops at the first)."""
+    Exactly one provider; return any non-None value (pluggy stops at the first).
+
+    ``dm`` is None when the run does not integrate motility (no rule reads it outside the
+    motility equation) and the integrator declares ``motility_optional = True``: leave
+    motility unchanged. An integrator without that declaration gets zeros instead."""
 
 
 @hookspec

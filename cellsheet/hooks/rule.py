@@ -11,6 +11,10 @@ class Rule:
     ``name``      the name scenes use (``[rules.NAME]``).
     ``Params``    an attrs class of its parameters (see ``cellsheet.scene.param``), or None.
     ``needs``     geometry products it reads (see ``cellsheet.geometry.PRODUCTS``).
+    ``reads``     tissue state it reads (``"motility"``, ``"velocity"``, ...). The scheduler
+                  integrates motility only when a rule that provides a velocity drift, a
+                  division gate or placement, an observer or the integrator lists
+                  ``"motility"`` here (see docs/plugins.md).
     ``columns``   tissue columns it adds: name -> (shape, dtype, default).
     ``every``     for observers: the cadence in steps (None or 0 = every step; the first and
                   the last state are always observed).
@@ -19,6 +23,7 @@ class Rule:
     name: ClassVar[str] = ""
     Params: ClassVar[type | None] = None
     needs: ClassVar[frozenset] = frozenset()
+    reads: ClassVar[frozenset] = frozenset()
     columns: ClassVar[dict] = {}
     every: int | None = None
 

@@ -36,6 +36,7 @@ class FrameWriter(Rule):
 
     name = "hdf5_output"
     needs = frozenset({"areas", "coordination"})
+    reads = frozenset({"position", "velocity", "motility", "parent"})  # every frame stores them
 
     def __init__(self, path, every: int, *, overwrite: bool = False, vertices: bool = False,
                  append_after: int | None = None, scene_text: str | None = None):

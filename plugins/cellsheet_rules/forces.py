@@ -20,6 +20,7 @@ class VelocityDamping(Rule):
     """-α₁ v."""
 
     name = "velocity_damping"
+    reads = frozenset({"velocity"})
 
     @attrs.frozen
     class Params:
@@ -40,6 +41,11 @@ class Propulsion(Rule):
     class Params:
         kappa: float = param(1.0, unit="1/hr", min=0.0, doc="velocity-motility coupling κ",
                              source="chosen (see docs/parameters.md)")
+
+    @property
+    def reads(self):
+        # with κ = 0 the velocity does not see motility
+        return frozenset({"motility"}) if self.params.kappa != 0.0 else frozenset()
 
     @hookimpl
     def cellsheet_velocity_drift(self, tissue):
@@ -89,6 +95,8 @@ class Wall(Rule):
     damping m_x ← m_x (1 - e^{-|x|}) for x ≤ x₀ (x measured from the wall)."""
 
     name = "wall"
+    # the motility damping is an in-place update of motility, inside its own equation
+    reads = frozenset({"position"})
 
     @attrs.frozen
     class Params:

@@ -14,6 +14,7 @@ class MotilityDecay(Rule):
     """-α₂ m."""
 
     name = "motility_decay"
+    reads = frozenset({"motility"})
 
     @attrs.frozen
     class Params:
@@ -31,6 +32,7 @@ class OUNoise(Rule):
 
     name = "ou_noise"
     needs = frozenset({"areas"})
+    reads = frozenset({"eta"})
     columns = {"eta": ((2,), np.float64, 0.0)}
 
     @attrs.frozen
@@ -73,6 +75,7 @@ class Alignment(Rule):
 
     name = "alignment"
     needs = frozenset({"neighbours"})
+    reads = frozenset({"motility"})
 
     @attrs.frozen
     class Params:
