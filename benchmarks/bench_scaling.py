@@ -1,0 +1,250 @@
+"""Cost per step against tissue size, cellsheet against the scipy + shapely baseline.
+
+    python benchmarks/bench_scaling.py [--sizes 1,4,16,64] [--blocks 5] [--full]
+                                       [--csv PATH] [--plot PATH] [--no-baseline]
+
+The tissues are the reference scene (examples/hexanematic.toml) with the strip made
+``f`` times higher (``initial.rows = 40 f``; 38 columns as in the paper), so N = 1520 f
+cells: f = 1, 4, 16, 64 give N ≈ 1.5k, 6k, 25k, 100k. Everything else is the reference
+scene (output off). Each (implementation, size) runs in its own subprocess, which reports:
+
+* the median over ``--blocks`` blocks of seconds per step (after warm-up steps that absorb
+  imports, compilation and the first geometry), and µs per cell per step = that median over
+  the mean number of cells during the blocks (cells divide while it runs);
+* its peak resident memory, ``resource.getrusage(RUSAGE_SELF).ru_maxrss`` of the subprocess
+  (the whole process: interpreter, numpy, the tissue and the geometry).
+
+Blocks are shorter at large N (about the same number of cell-steps per block); the baseline
+at the largest sizes runs one step per block, which the table says. ``--full`` also runs the
+whole reference scene (10⁴ steps, 1520 cells growing) in a subprocess and reports its wall
+time including start-up and compilation, and its peak memory; the baseline's reference run
+is projected from its seconds per step at 1.5k (it grows, so that is a lower bound).
+
+The machine is shared and timings are noisy: compare ratios taken from the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+SCENE = HERE.parent / "examples" / "hexanematic.toml"
+BASE_ROWS, COLUMNS = 40, 38
+CELL_STEPS_PER_BLOCK = {"cellsheet": 40_000, "baseline": 15_000}
+
+
+def _scene(rows: int):
+    import cellsheet
+
+    return cellsheet.load_scene(SCENE, [f"initial.rows={rows}", f"initial.columns={COLUMNS}",
+                                        "output.path=''"])
+
+
+def worker(impl: str, rows: int, steps: int, blocks: int, warmup: int) -> dict:
+    """Runs in the subprocess: time ``blocks`` blocks of ``steps`` steps."""
+    import resource
+
+    import numpy as np
+
+    t0 = time.perf_counter()
+    import cellsheet
+
+    sim = cellsheet.Simulation(_scene(rows))
+    if impl == "baseline":
+        sys.path.insert(0, str(HERE))
+        from baseline_scipy_shapely import BaselineSim
+
+        model = BaselineSim.from_simulation(sim)
+        del sim
+
+        def run(k):
+            model.run(k)
+
+        def cells():
+            return len(model.x)
+    else:
+        model = sim
+
+        def run(k):
+            model.run(k)
+
+        def cells():
+            return len(model.tissue)
+    n0 = cells()
+    run(warmup)
+    warm = time.perf_counter() - t0
+    per_step, sizes = [], []
+    for _ in range(blocks):
+        a = cells()
+        t = time.perf_counter()
+        run(steps)
+        per_step.append((time.perf_counter() - t) / steps)
+        sizes.append(0.5 * (a + cells()))
+    med = statistics.median(per_step)
+    n = float(np.mean(sizes))
+    return {"impl": impl, "rows": rows, "n_start": n0, "n": n, "steps": steps,
+            "blocks": blocks, "warmup_steps": warmup, "warmup_s": warm,
+            "s_per_step": med, "s_per_step_min": min(per_step),
+            "s_per_step_max": max(per_step), "us_per_cell_step": med / n * 1e6,
+            "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+
+
+def full_worker() -> dict:
+    import resource
+
+    t0 = time.perf_counter()
+    import cellsheet
+
+    scene = cellsheet.load_scene(SCENE, ["output.path=''"])
+    sim = cellsheet.Simulation(scene)
+    sim.run()
+    return {"wall_s": time.perf_counter() - t0, "steps": sim.step_index,
+            "n_end": len(sim.tissue),
+            "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+
+
+def _sub(args: list[str]) -> dict:
+    out = subprocess.run([sys.executable, __file__, *args], capture_output=True, text=True,
+                         env={**os.environ, "PYTHONWARNINGS": "ignore"})
+    if out.returncode:
+        raise RuntimeError(f"worker {args} failed:\n{out.stderr[-3000:]}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def measure(impl: str, factor: int, blocks: int) -> dict:
+    n = BASE_ROWS * factor * COLUMNS
+    steps = max(1, round(CELL_STEPS_PER_BLOCK[impl] / n))
+    warmup = 20 if impl == "cellsheet" else 1
+    if impl == "cellsheet" and factor > 4:
+        warmup = 5
+    if impl == "baseline" and factor >= 16:
+        blocks = min(blocks, 3 if factor == 16 else 2)
+    return _sub(["--worker", impl, "--rows", str(BASE_ROWS * factor), "--steps", str(steps),
+                 "--blocks", str(blocks), "--warmup", str(warmup)])
+
+
+def plot(rows: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for impl, style in (("cellsheet", "o-"), ("baseline", "s--")):
+        pts = sorted((r["n"], r["us_per_cell_step"]) for r in rows if r["impl"] == impl)
+        if pts:
+            label = "cellsheet" if impl == "cellsheet" else "scipy Voronoi + shapely"
+            ax.plot(*zip(*pts), style, label=label)
+    ax.axhline(1.0, color="grey", lw=0.8, ls=":", label="target 1 µs")
+    ax.axhline(4.4, color="grey", lw=0.8, ls="-.", label="cellGPU CPU, 4.4 µs")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("cells N")
+    ax.set_ylabel("µs per cell per step")
+    ax.set_title("cost per cell-step, reference scene")
+    ax.legend(fontsize=8)
+    ax.grid(True, which="both", lw=0.3)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", default="1,4,16,64",
+                    help="strip height factors f (N = 1520 f), comma-separated")
+    ap.add_argument("--blocks", type=int, default=5)
+    ap.add_argument("--full", action="store_true", help="also run the whole reference scene")
+    ap.add_argument("--no-baseline", action="store_true")
+    ap.add_argument("--csv", type=Path)
+    ap.add_argument("--plot", type=Path)
+    ap.add_argument("--worker", help=argparse.SUPPRESS)
+    ap.add_argument("--rows", type=int, help=argparse.SUPPRESS)
+    ap.add_argument("--steps", type=int, help=argparse.SUPPRESS)
+    ap.add_argument("--warmup", type=int, help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.worker == "full":
+        print(json.dumps(full_worker()))
+        return
+    if args.worker:
+        print(json.dumps(worker(args.worker, args.rows, args.steps, args.blocks, args.warmup)))
+        return
+
+    factors = [int(f) for f in args.sizes.split(",")]
+    impls = ["cellsheet"] + ([] if args.no_baseline else ["baseline"])
+    rows = []
+    for f in factors:
+        for impl in impls:
+            r = measure(impl, f, args.blocks)
+            rows.append(r)
+            print(f"  measured {impl:<9} N = {r['n']:>8.0f}: {r['s_per_step']:.4f} s/step",
+                  file=sys.stderr, flush=True)
+
+    print(f"cost per step (median of blocks; machine: {os.cpu_count()} cores, shared)")
+    print(f"{'N':>8} {'impl':<10} {'s/step':>9} {'µs/cell-step':>13} {'blocks x steps':>15} "
+          f"{'peak RSS MiB':>13} {'warm-up s':>10}")
+    for r in rows:
+        print(f"{r['n']:8.0f} {r['impl']:<10} {r['s_per_step']:9.4f} "
+              f"{r['us_per_cell_step']:13.2f} {r['blocks']:>7} x {r['steps']:<6} "
+              f"{r['peak_rss_mib']:13.0f} {r['warmup_s']:10.1f}")
+    if not args.no_baseline:
+        print("\nbaseline / cellsheet (seconds per step, same run)")
+        for f in factors:
+            c = next(r for r in rows if r["impl"] == "cellsheet" and r["rows"] == BASE_ROWS * f)
+            b = next(r for r in rows if r["impl"] == "baseline" and r["rows"] == BASE_ROWS * f)
+            print(f"{c['n']:8.0f}  {b['s_per_step'] / c['s_per_step']:8.1f}x")
+    cs = [r for r in rows if r["impl"] == "cellsheet"]
+    us = [r["us_per_cell_step"] for r in cs]
+    print("\ntargets (cellsheet)")
+    big = [r for r in cs if r["n"] >= 1500]
+    if big:
+        worst = max(r["us_per_cell_step"] for r in big)
+        print(f"  ≤ 1 µs per cell per step at N ≥ 1500: worst {worst:.2f} µs  "
+              f"{'met' if worst <= 1.0 else 'NOT met'}")
+    if len(us) > 1:
+        spread = max(us) / min(us)
+        print(f"  flat within 1.5x from {cs[0]['n']:.0f} to {cs[-1]['n']:.0f} cells: "
+              f"max/min = {spread:.2f}  {'met' if spread <= 1.5 else 'NOT met'}")
+    top = max(cs, key=lambda r: r["n"]) if cs else None
+    if top and top["n"] > 90_000:
+        print(f"  peak memory at {top['n']:.0f} cells ≤ 1024 MiB: {top['peak_rss_mib']:.0f} MiB"
+              f"  {'met' if top['peak_rss_mib'] <= 1024 else 'NOT met'}")
+
+    if args.full:
+        full = _sub(["--worker", "full"])
+        print(f"\nreference run (examples/hexanematic.toml, {full['steps']} steps, 1520 -> "
+              f"{full['n_end']} cells, no output), start-up and compilation included:")
+        print(f"  cellsheet: {full['wall_s']:.1f} s wall, peak RSS {full['peak_rss_mib']:.0f} MiB"
+              f"  (target ≤ 30 s: {'met' if full['wall_s'] <= 30 else 'NOT met'})")
+        b = next((r for r in rows if r["impl"] == "baseline" and r["rows"] == BASE_ROWS), None)
+        if b:
+            proj = b["s_per_step"] * full["steps"]
+            print(f"  baseline:  ≥ {proj:.0f} s projected ({b['s_per_step']:.3f} s/step at "
+                  f"{b['n']:.0f} cells x {full['steps']} steps; the tissue grows), "
+                  f"{proj / full['wall_s']:.0f}x")
+        rows.append({"impl": "cellsheet_reference_run", "n": full["n_end"],
+                     "steps": full["steps"], "wall_s": full["wall_s"],
+                     "peak_rss_mib": full["peak_rss_mib"]})
+    if args.csv:
+        keys = sorted({k for r in rows for k in r})
+        args.csv.parent.mkdir(parents=True, exist_ok=True)
+        with open(args.csv, "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=keys)
+            w.writeheader()
+            w.writerows(rows)
+        print(f"\ncsv: {args.csv}")
+    if args.plot:
+        plot([r for r in rows if "us_per_cell_step" in r], args.plot)
+        print(f"plot: {args.plot}")
+
+
+if __name__ == "__main__":
+    main()
