@@ -164,10 +164,8 @@ class Geometry:
         self._mark("neighbours")
         ext, owner, _, _, _, _, _ = self._mesh
         src, dst, length = self._edges
-        sel = (owner[dst] >= 0) & (length > DEGENERATE_EDGE)
-        i, w = src[sel], dst[sel]
-        return Neighbours(i=i, j=owner[w], separation=self.positions[i] - ext[w],
-                          edge_length=length[sel])
+        i, j, sep, ln = kernels.contacts(src, dst, length, owner, ext, self.n, DEGENERATE_EDGE)
+        return Neighbours(i=i, j=j, separation=sep, edge_length=ln)
 
     @cached_property
     def coordination(self) -> np.ndarray:
@@ -189,19 +187,10 @@ class Geometry:
     def front_ghosts(self) -> np.ndarray:
         """g_i (N, 2): unit vector of the summed centroid -> front-ghost vectors, else 0."""
         self._mark("front_ghosts")
-        ext, owner, ghost_index, _, _, _, _ = self._mesh
+        ext, _, ghost_index, _, _, _, _ = self._mesh
         src, dst, length = self._edges
-        gi = ghost_index[dst]
-        sel = (gi >= 0) & (length > DEGENERATE_EDGE)
-        sel[sel] = self.ghosts.front[gi[sel]]
-        i = src[sel]
-        vec = ext[dst[sel]] - self.centroids[i]
-        g = sum_per_cell(i, vec, self.n)
-        norm = np.hypot(g[:, 0], g[:, 1])
-        out = np.zeros_like(g)
-        ok = norm > 0
-        out[ok] = g[ok] / norm[ok, None]
-        return out
+        return kernels.front_bias(src, dst, length, ghost_index, self.ghosts.front, ext,
+                                  self.centroids, self.n, DEGENERATE_EDGE)
 
     @cached_property
     def polygons(self) -> "Polygons":

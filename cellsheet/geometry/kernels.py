@@ -376,13 +376,13 @@ def _flip(pts, tris, nbr, t, e, need_illegal):
     c = tris[t, e]
     a = tris[t, (e + 1) % 3]
     b = tris[t, (e + 2) % 3]
+    d = tris[o, 0] + tris[o, 1] + tris[o, 2] - a - b  # the corner of o off the side a-b
+    if need_illegal and _incircle(pts, c, a, b, pts[d, 0], pts[d, 1]) <= 0.0:
+        return -1
     f = 0
     while f < 3 and nbr[o, f] != t:
         f += 1
-    if f == 3:
-        return -1
-    d = tris[o, f]
-    if need_illegal and _incircle(pts, c, a, b, pts[d, 0], pts[d, 1]) <= 0.0:
+    if f == 3 or tris[o, f] != d:
         return -1
     # side a-b becomes c-d: t = (c, a, d), o = (c, d, b), both counter-clockwise
     if (_orient(pts, c, a, pts[d, 0], pts[d, 1]) <= 0.0
@@ -444,18 +444,28 @@ def repair(pts, tris, nbr, m, max_flips):
             break
     if not unfolded:
         return -1
-    queue = np.empty(m + 1, dtype=np.int64)  # a ring: each triangle is queued at most once
-    queued = np.ones(m, dtype=np.bool_)
+    # one sweep checks each side once (from the triangle with the smaller index); triangles
+    # a flip changed go on a stack and have all their sides checked again
+    stack = np.empty(m, dtype=np.int64)
+    queued = np.zeros(m, dtype=np.bool_)
+    top = 0
     for t in range(m):
-        queue[t] = t
-    cap = m + 1
-    head = 0
-    tail = m
-    size = m
-    while size > 0:
-        t = queue[head]
-        head = (head + 1) % cap
-        size -= 1
+        for e in range(3):
+            if nbr[t, e] <= t:
+                continue
+            o = _flip(pts, tris, nbr, t, e, True)
+            if o < 0:
+                continue
+            flips += 1
+            for s in (t, o):
+                if not queued[s]:
+                    queued[s] = True
+                    stack[top] = s
+                    top += 1
+            break
+    while top > 0:
+        top -= 1
+        t = stack[top]
         queued[t] = False
         for e in range(3):
             o = _flip(pts, tris, nbr, t, e, True)
@@ -467,8 +477,52 @@ def repair(pts, tris, nbr, m, max_flips):
             for s in (t, o):
                 if not queued[s]:
                     queued[s] = True
-                    queue[tail] = s
-                    tail = (tail + 1) % cap
-                    size += 1
+                    stack[top] = s
+                    top += 1
             break  # t changed: its sides are checked again when it comes round
     return flips
+
+
+@njit(cache=True)
+def contacts(src, dst, length, owner, pts, n, shortest):
+    """The edges between cells (not ghosts) whose dual Voronoi edge is longer than
+    ``shortest``: rows i, neighbour cells j, separations r_i - r_j, edge lengths."""
+    e = 0
+    for k in range(src.shape[0]):
+        if owner[dst[k]] >= 0 and length[k] > shortest:
+            e += 1
+    i = np.empty(e, dtype=np.int64)
+    j = np.empty(e, dtype=np.int64)
+    sep = np.empty((e, 2))
+    ln = np.empty(e)
+    c = 0
+    for k in range(src.shape[0]):
+        w = dst[k]
+        if owner[w] >= 0 and length[k] > shortest:
+            p = src[k]
+            i[c] = p
+            j[c] = owner[w]
+            sep[c, 0] = pts[p, 0] - pts[w, 0]
+            sep[c, 1] = pts[p, 1] - pts[w, 1]
+            ln[c] = length[k]
+            c += 1
+    return i, j, sep, ln
+
+
+@njit(cache=True)
+def front_bias(src, dst, length, ghost_index, front, pts, centroids, n, shortest):
+    """g_i: the unit vector of the summed vectors from each cell's centroid to the front
+    ghosts it shares a Voronoi edge with (zero for cells that touch none)."""
+    g = np.zeros((n, 2))
+    for k in range(src.shape[0]):
+        gi = ghost_index[dst[k]]
+        if gi >= 0 and length[k] > shortest and front[gi]:
+            p = src[k]
+            g[p, 0] += pts[dst[k], 0] - centroids[p, 0]
+            g[p, 1] += pts[dst[k], 1] - centroids[p, 1]
+    for p in range(n):
+        norm = np.hypot(g[p, 0], g[p, 1])
+        if norm > 0.0:
+            g[p, 0] = g[p, 0] / norm
+            g[p, 1] = g[p, 1] / norm
+    return g
