@@ -231,28 +231,12 @@ def _corner_ghosts(seg: np.ndarray, vertex: np.ndarray, r: float, step: float) -
 
 def _too_close(g: np.ndarray, seg: np.ndarray, lonely: np.ndarray, r: float) -> np.ndarray:
     """Candidates closer than r (less round-off) to a boundary edge or a lone point."""
-    out = np.zeros(len(g), dtype=bool)
     if len(g) == 0:
-        return out
-    from scipy.spatial import cKDTree
-
-    tol = r * (1.0 - 1e-9)
-    tree = cKDTree(g)
-    if len(lonely):
-        near = tree.query_ball_point(lonely, tol)
-        hit = np.concatenate([np.asarray(n, dtype=np.int64) for n in near])
-        out[hit] = True
-    if len(seg):
-        mid = 0.5 * (seg[:, 0] + seg[:, 1])
-        half = 0.5 * np.hypot(*(seg[:, 1] - seg[:, 0]).T)
-        pairs = tree.sparse_distance_matrix(cKDTree(mid), tol + float(half.max()),
-                                            output_type="ndarray")
-        gi, ei = pairs["i"], pairs["j"]
-        p, d = seg[ei, 0], seg[ei, 1] - seg[ei, 0]
-        t = np.clip(np.einsum("ij,ij->i", g[gi] - p, d) / np.einsum("ij,ij->i", d, d), 0, 1)
-        dist = np.hypot(*(g[gi] - p - t[:, None] * d).T)
-        out[gi[dist < tol]] = True
-    return out
+        return np.zeros(0, dtype=bool)
+    mid, half = _mid_half(seg)
+    return kernels.too_close(g, seg.reshape(-1, 2, 2), mid, half,
+                             np.asarray(lonely, dtype=np.float64).reshape(-1, 2),
+                             r * (1.0 - 1e-9))
 
 
 def _clear_edges(ghosts: np.ndarray, segments: np.ndarray, rounds: int = 4) -> np.ndarray:
@@ -260,43 +244,20 @@ def _clear_edges(ghosts: np.ndarray, segments: np.ndarray, rounds: int = 4) -> n
 
     A ghost inside the circle on edge (p, q), i.e. with (g-p)·(g-q) < 0, could replace the
     Delaunay edge p-q and cut two neighbouring boundary cells apart (this happens for edges
-    longer than 2 r_offset). Such a ghost is pushed radially out of that circle, so the cells
-    stay in contact *and* stay closed; a ghost still inside some circle after a few rounds is
-    dropped."""
+    longer than 2 r_offset). Such a ghost is pushed radially out of that circle (the one it is
+    deepest in), so the cells stay in contact *and* stay closed; a ghost still inside some
+    circle after a few rounds is dropped."""
     if len(ghosts) == 0 or len(segments) == 0:
         return ghosts
-    from scipy.spatial import cKDTree
-
-    g = ghosts.copy()
-    mid = 0.5 * (segments[:, 0] + segments[:, 1])
-    half = 0.5 * np.hypot(*(segments[:, 1] - segments[:, 0]).T)
-    reach = 1.0 + 1e-6  # just outside the circle, off the degenerate cocircular position
-    mid_tree = cKDTree(mid)
-    inside = np.zeros(len(g), dtype=bool)
-    for _ in range(rounds + 1):
-        pairs = cKDTree(g).sparse_distance_matrix(mid_tree, float(half.max()),
-                                                  output_type="ndarray")
-        depth = half[pairs["j"]] - pairs["v"]
-        hit = depth > 0
-        gi, ej, depth = pairs["i"][hit], pairs["j"][hit], depth[hit]
-        inside[:] = False
-        inside[gi] = True
-        if not len(gi):
-            return g
-        order = np.lexsort((-depth, gi))  # the deepest violation of each ghost first
-        first = np.ones(len(order), dtype=bool)
-        first[1:] = gi[order][1:] != gi[order][:-1]
-        gi, ej = gi[order][first], ej[order][first]
-        out = g[gi] - mid[ej]
-        norm = np.hypot(out[:, 0], out[:, 1])
-        # a ghost exactly at a midpoint is pushed along the edge's outward normal
-        d = segments[ej, 1] - segments[ej, 0]
-        normal = np.column_stack([d[:, 1], -d[:, 0]])
-        normal /= np.hypot(normal[:, 0], normal[:, 1])[:, None]
-        direction = np.where(norm[:, None] > 1e-12, out / np.maximum(norm, 1e-300)[:, None],
-                             normal)
-        g[gi] = mid[ej] + direction * (half[ej] * reach)[:, None]
+    mid, half = _mid_half(segments)
+    g, inside = kernels.clear_edges(ghosts, segments, mid, half, rounds)
     return g[~inside]
+
+
+def _mid_half(seg: np.ndarray):
+    """Midpoints and half-lengths of segments (E, 2, 2)."""
+    seg = seg.reshape(-1, 2, 2)
+    return 0.5 * (seg[:, 0] + seg[:, 1]), 0.5 * np.hypot(*(seg[:, 1] - seg[:, 0]).T)
 
 
 def _tissue_faces(segments: np.ndarray) -> list:

@@ -526,3 +526,125 @@ def front_bias(src, dst, length, ghost_index, front, pts, centroids, n, shortest
             g[p, 0] = g[p, 0] / norm
             g[p, 1] = g[p, 1] / norm
     return g
+
+
+# -- ghost placement -------------------------------------------------------------------------
+@njit(cache=True)
+def _bins(points, size):
+    """A uniform grid of square bins of side ``size`` over ``points``: (origin x, origin y,
+    bins along x, bins along y, start of each bin's run, point indices sorted by bin)."""
+    k = points.shape[0]
+    x0 = points[:, 0].min()
+    y0 = points[:, 1].min()
+    nx = int((points[:, 0].max() - x0) / size) + 1
+    ny = int((points[:, 1].max() - y0) / size) + 1
+    start = np.zeros(nx * ny + 1, dtype=np.int64)
+    where = np.empty(k, dtype=np.int64)
+    for i in range(k):
+        b = int((points[i, 0] - x0) / size) * ny + int((points[i, 1] - y0) / size)
+        where[i] = b
+        start[b + 1] += 1
+    for b in range(nx * ny):
+        start[b + 1] += start[b]
+    fill = start[:-1].copy()
+    items = np.empty(k, dtype=np.int64)
+    for i in range(k):
+        items[fill[where[i]]] = i
+        fill[where[i]] += 1
+    return x0, y0, nx, ny, start, items
+
+
+@njit(cache=True)
+def too_close(g, seg, mid, half, lonely, tol):
+    """Candidates within ``tol`` of a lone point (distance <= tol) or closer than ``tol`` to a
+    boundary edge (the segment distance, clamped to its ends)."""
+    out = np.zeros(g.shape[0], dtype=np.bool_)
+    for i in range(g.shape[0]):
+        for q in range(lonely.shape[0]):
+            dx = g[i, 0] - lonely[q, 0]
+            dy = g[i, 1] - lonely[q, 1]
+            if np.sqrt(dx * dx + dy * dy) <= tol:
+                out[i] = True
+    if seg.shape[0] == 0:
+        return out
+    size = tol + half.max()
+    x0, y0, nx, ny, start, items = _bins(mid, size)
+    for i in range(g.shape[0]):
+        if out[i]:
+            continue
+        bx = int(np.floor((g[i, 0] - x0) / size))
+        by = int(np.floor((g[i, 1] - y0) / size))
+        for cx in range(max(bx - 1, 0), min(bx + 2, nx)):
+            for cy in range(max(by - 1, 0), min(by + 2, ny)):
+                b = cx * ny + cy
+                for s in range(start[b], start[b + 1]):
+                    e = items[s]
+                    px = seg[e, 0, 0]
+                    py = seg[e, 0, 1]
+                    dx = seg[e, 1, 0] - px
+                    dy = seg[e, 1, 1] - py
+                    gx = g[i, 0] - px
+                    gy = g[i, 1] - py
+                    t = (gx * dx + gy * dy) / (dx * dx + dy * dy)
+                    t = min(max(t, 0.0), 1.0)
+                    if np.hypot(gx - t * dx, gy - t * dy) < tol:
+                        out[i] = True
+    return out
+
+
+@njit(cache=True)
+def clear_edges(ghosts, seg, mid, half, rounds):
+    """Push ghosts out of the diametral circles of the boundary edges (see
+    ``boundary._clear_edges``): each round moves every ghost inside some circle radially out
+    of the one it is deepest in, all from the same positions; ghosts still inside after the
+    last round are flagged. Returns (positions, inside)."""
+    g = ghosts.copy()
+    k = g.shape[0]
+    inside = np.zeros(k, dtype=np.bool_)
+    if k == 0 or seg.shape[0] == 0:
+        return g, inside
+    reach = 1.0 + 1e-6  # just outside the circle, off the degenerate cocircular position
+    size = half.max()
+    x0, y0, nx, ny, start, items = _bins(mid, size)
+    deepest = np.empty(k, dtype=np.int64)
+    for _ in range(rounds + 1):
+        any_inside = False
+        for i in range(k):
+            best = 0.0
+            deepest[i] = -1
+            bx = int(np.floor((g[i, 0] - x0) / size))
+            by = int(np.floor((g[i, 1] - y0) / size))
+            for cx in range(max(bx - 1, 0), min(bx + 2, nx)):
+                for cy in range(max(by - 1, 0), min(by + 2, ny)):
+                    b = cx * ny + cy
+                    for s in range(start[b], start[b + 1]):
+                        e = items[s]
+                        dx = g[i, 0] - mid[e, 0]
+                        dy = g[i, 1] - mid[e, 1]
+                        depth = half[e] - np.sqrt(dx * dx + dy * dy)
+                        if depth > best or (depth > 0.0 and depth == best and e < deepest[i]):
+                            best = depth
+                            deepest[i] = e
+            inside[i] = deepest[i] >= 0
+            any_inside = any_inside or inside[i]
+        if not any_inside:
+            return g, inside
+        for i in range(k):
+            e = deepest[i]
+            if e < 0:
+                continue
+            ox = g[i, 0] - mid[e, 0]
+            oy = g[i, 1] - mid[e, 1]
+            norm = np.hypot(ox, oy)
+            if norm > 1e-12:
+                ux = ox / max(norm, 1e-300)
+                uy = oy / max(norm, 1e-300)
+            else:  # a ghost exactly at a midpoint goes along the edge's outward normal
+                nx_ = seg[e, 1, 1] - seg[e, 0, 1]
+                ny_ = -(seg[e, 1, 0] - seg[e, 0, 0])
+                nn = np.hypot(nx_, ny_)
+                ux = nx_ / nn
+                uy = ny_ / nn
+            g[i, 0] = mid[e, 0] + ux * (half[e] * reach)
+            g[i, 1] = mid[e, 1] + uy * (half[e] * reach)
+    return g, inside
