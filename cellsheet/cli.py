@@ -1,4 +1,5 @@
-"""Command line: ``cellsheet run``, ``cellsheet plugins``, ``cellsheet ensemble``, ``cellsheet figures``.
+"""Command line: ``cellsheet run``, ``cellsheet plugins``, ``cellsheet ensemble``, ``cellsheet figures``,
+``cellsheet accuracy``.
 
 Every error a user can cause ends in one line on stderr and a non-zero exit; set
 CELLSHEET_DEBUG=1 to see a traceback instead.
@@ -65,6 +66,23 @@ def _parser() -> argparse.ArgumentParser:
     fig.add_argument("--movie-frames", type=int, default=60,
                      help="at most this many frames in each movie (0: no movie)")
     fig.add_argument("-q", "--quiet", action="store_true", help="do not list the files written")
+
+    acc = sub.add_parser("accuracy", help="error against wall time of every numerical knob "
+                                          "(dt, integrator, boundary settings)")
+    acc.add_argument("scene", help="scene TOML file")
+    acc.add_argument("-o", "--output", metavar="DIR",
+                     help="directory for accuracy.csv, accuracy.png and summary.json")
+    acc.add_argument("--horizon", type=float, default=None, metavar="HR",
+                     help="simulated time of every run, hr (default 1)")
+    acc.add_argument("--runs", type=int, default=None,
+                     help="seeds per setting for the weak errors (default 8)")
+    acc.add_argument("--knobs", nargs="+", metavar="NAME[=V1,V2,...]",
+                     help="knobs to measure (default: all, with their default values): dt, "
+                          "integrator, boundary.ghost_spacing, boundary.alpha_radius, "
+                          "boundary.r_offset, boundary.triangulator")
+    acc.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                     help="override a scene value for every run")
+    acc.add_argument("-q", "--quiet", action="store_true", help="no progress or summary")
     return p
 
 
@@ -79,6 +97,8 @@ def main(argv=None) -> int:
             return _ensemble(args)
         if args.command == "figures":
             return _figures(args)
+        if args.command == "accuracy":
+            return _accuracy(args)
     except CellsheetError as exc:
         print(f"cellsheet: error: {exc}", file=sys.stderr)
         return exc.exit_code
@@ -252,6 +272,37 @@ def _figures(args) -> int:
     if not args.quiet:
         for path in written:
             print(path)
+    return 0
+
+
+def _accuracy(args) -> int:
+    from .accuracy import (DEFAULT_HORIZON, DEFAULT_RUNS, INTEGRATORS, parse_knobs, plan_study,
+                           run_study, write_outputs)
+    from .errors import SceneError
+
+    if not args.output:
+        raise SceneError("give the output directory with -o DIR")
+    plan = plan_study(args.scene, overrides=args.set,
+                      horizon=DEFAULT_HORIZON if args.horizon is None else args.horizon,
+                      runs=DEFAULT_RUNS if args.runs is None else args.runs,
+                      knobs=parse_knobs(args.knobs) if args.knobs else None)
+    study = run_study(plan, quiet=args.quiet)
+    written = write_outputs(study, args.output)
+    if not args.quiet:
+        for name in INTEGRATORS:
+            o = study.orders.get(name)
+            if o:
+                print(f"{name}: fitted order {o['fitted']:.2f} (theory {o['theoretical']:g})")
+        for name in INTEGRATORS:
+            rec = study.recommendation.get(f"dt, {name}")
+            if rec:
+                print(f"{name}: largest dt inside the ensemble spread {rec['dt']:g} hr, "
+                      f"{rec['time_vs_scene_dt']:.2f} x the time per run of the scene's dt")
+            elif any(r["knob"] == "dt" and r["integrator"] == name for r in study.table):
+                print(f"{name}: no dt measured keeps every weak error inside the ensemble "
+                      f"spread")
+        print(f"{len(study.table)} rows in {study.seconds:.0f} s: "
+              + ", ".join(str(p) for p in written))
     return 0
 
 

@@ -290,6 +290,33 @@ class Simulation:
                     _time.perf_counter() - t
         return total
 
+    def evaluate_drifts(self) -> tuple[np.ndarray, np.ndarray]:
+        """The summed drifts ``(dv, dm)`` of the tissue's current state, each (N, 2).
+
+        For integrators that read the drifts again inside a step (``stochastic_heun``): move
+        the cells, call this, restore. The geometry is that of the current positions, rebuilt
+        when they differ from the cached one (even without ``tissue.touch()``); the products the
+        drift rules need are computed and ``tissue["area"]`` is synced, as in phase 1. Nothing
+        is advanced; processes such as the OU noise keep their values. ``dm`` is zeros when
+        the run does not integrate motility."""
+        tissue = self.tissue
+        cached = self._geometry
+        if cached is not None and self._geometry_version == tissue.version and (
+                cached.positions.shape != tissue.position.shape
+                or not np.array_equal(cached.positions, tissue.position)):
+            tissue.touch()  # moved in place without touch(): the cache is stale
+        geo = self.geometry
+        for need in self._step_needs:
+            getattr(geo, need)
+        self._sync_area(geo)
+        n = len(tissue)
+        dv = self._summed("cellsheet_velocity_drift", n, geo)
+        if getattr(self, "integrates_motility", True):
+            dm = self._summed("cellsheet_motility_drift", n, geo)
+        else:  # as in the step: motility is not integrated in this run
+            dm = np.zeros((n, 2))
+        return dv, dm
+
     def _guard(self, before: np.ndarray, geo: Geometry, dt: float) -> None:
         """Fail clearly (step, cell, cause) on non-finite state or a jump larger than a
         fraction of the smallest cell's radius."""

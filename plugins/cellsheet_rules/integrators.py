@@ -1,7 +1,29 @@
-"""Integrators: exactly one provides ``cellsheet_integrate``."""
+"""Integrators: exactly one provides ``cellsheet_integrate``.
+
+- ``euler_maruyama``: forward Euler(-Maruyama), as in the paper (first order).
+- ``stochastic_heun``: Heun's predictor-corrector (explicit trapezoidal rule). The drifts are
+  read again at the predicted state, with the Voronoi geometry of the predicted positions.
+
+The only noise of the model is the OU process η (rule ``ou_noise``), which the motility drift
+reads and which advances in ``cellsheet_advance`` *after* the integrator. Seen from (x, v, m)
+the equations are an ODE driven by the coloured noise η(t), so holding η at its
+start-of-step value over the step is a consistent choice for both integrators. What that
+gives (docs/accuracy.md measures it):
+
+- noise off (σ₀ = 0, or ``ou_noise`` disabled): Euler is first order, Heun second order, as
+  long as the drifts are smooth along the trajectory; a Voronoi topology change, a change of
+  the ghost set or a division is a jump in the drifts that costs O(Δt) in either scheme;
+- noise on: η varies by O(√Δt) inside a step, and freezing it costs a zero-mean error
+  ∫(η(s) − η(tₙ)) ds = O(Δt^{3/2}) per step; the η update itself is Euler-Maruyama (weak order
+  1: its stationary variance is off by O(Δt)). Both schemes are therefore first order, weak
+  and strong; Heun only shrinks the deterministic part of the error constant.
+"""
 
 from __future__ import annotations
 
+import numpy as np
+
+from cellsheet.errors import PluginError
 from cellsheet.hooks import Rule, hookimpl
 
 
@@ -17,4 +39,53 @@ class EulerMaruyama(Rule):
         tissue.position += tissue.velocity * dt
         tissue.velocity += dv * dt
         tissue.motility += dm * dt
+        return True
+
+
+class StochasticHeun(Rule):
+    """Heun predictor-corrector: drifts at the start and at the Euler-predicted state, averaged.
+
+    predictor  x* = x + v dt,  v* = v + dv dt,  m* = m + dm dt
+    corrector  x += (v + v*) dt/2,  v += (dv + dv*) dt/2,  m += (dm + dm*) dt/2
+
+    dv*, dm* come from ``sim.evaluate_drifts()`` on the predicted state (new tessellation);
+    the OU noise η is held at its start-of-step value. Costs two drift evaluations (two
+    tessellations) per step. Second order without noise, first order with it (see the module
+    docstring)."""
+
+    name = "stochastic_heun"
+    motility_optional = True  # dm=None: the run does not integrate motility; leave it as is
+
+    @hookimpl
+    def cellsheet_integrate(self, sim, tissue, dv, dm, dt):
+        n = len(tissue)
+        ids = tissue.ids.copy()
+        x0 = tissue.position.copy()
+        v0 = tissue.velocity.copy()
+        m0 = tissue.motility.copy()
+        area0 = tissue["area"].copy()
+        # predictor (the constraints and the noise update stay with the scheduler: they act
+        # once per step, on the corrected state)
+        v_pred = v0 + dv * dt
+        tissue.position = x0 + v0 * dt
+        sim.boundary.wrap(tissue.position)
+        tissue.velocity = v_pred
+        if dm is not None:
+            tissue.motility = m0 + dm * dt
+        tissue.touch()
+        dv_pred, dm_pred = sim.evaluate_drifts()
+        if len(tissue) != n or not np.array_equal(tissue.ids, ids):
+            raise PluginError(f"stochastic_heun: the tissue changed from {n} to {len(tissue)} "
+                              f"cells (or its rows moved) while the drifts were re-evaluated "
+                              f"at step {sim.step_index + 1}; a drift hook must not add or "
+                              f"remove cells")
+        # corrector, from the start-of-step state
+        half = 0.5 * dt
+        tissue.position = x0 + (v0 + v_pred) * half
+        tissue.velocity = v0 + (dv + dv_pred) * half
+        if dm is not None:
+            tissue.motility = m0 + (dm + dm_pred) * half
+        else:
+            tissue.motility = m0
+        tissue["area"] = area0  # areas of the start-of-step configuration, as with Euler
         return True
