@@ -118,8 +118,10 @@ class MeshTracker:
         need_src, need_wind = self._required(positions)
         if np.abs(self._wind).max(initial=0) > 6:  # a copy that went round and round
             return False
-        have = self._src * 16 + self._wind + 8  # (cell, winding) as one integer
-        missing = np.flatnonzero(~np.isin(need_src * 16 + need_wind + 8, have))
+        present = np.zeros((n, 3), dtype=bool)  # which of windings -1, 0, 1 each cell has
+        near = np.abs(self._wind) <= 1
+        present[self._src[near], self._wind[near] + 1] = True
+        missing = np.flatnonzero(~present[need_src, need_wind + 1])
         stale = k - (len(need_src) - len(missing))
         if stale > self.STALE_FRACTION * max(n, 1):
             return False
