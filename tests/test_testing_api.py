@@ -84,7 +84,9 @@ def test_exact_hexagonal_lattice(cfg):
 def test_jittered_hexagonal_patch(cfg):
     pts, H = cfg
     r = nearest(pts, H)
-    assert np.ptp(r) > 1e-6 and np.all(r > 0.2 * D) and np.all(r < 1.5 * D)
+    # Gaussian jitter has no bound, so single pairs can come close: check the typical
+    # spacing (a jitter of at most 25 % keeps the median near the lattice spacing)
+    assert np.ptp(r) > 1e-6 and 0.4 * D < np.median(r) < 1.5 * D and np.all(r > 0)
 
 
 @PROPERTY
