@@ -81,32 +81,36 @@ def worker(impl: str, rows: int, steps: int, blocks: int, warmup: int) -> dict:
     n0 = cells()
     run(warmup)
     warm = time.perf_counter() - t0
-    per_step, sizes = [], []
+    per_step, cpu_step, sizes = [], [], []
     for _ in range(blocks):
         a = cells()
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         run(steps)
         per_step.append((time.perf_counter() - t) / steps)
+        cpu_step.append((time.process_time() - c) / steps)
         sizes.append(0.5 * (a + cells()))
     med = statistics.median(per_step)
+    cpu = statistics.median(cpu_step)
     n = float(np.mean(sizes))
     return {"impl": impl, "rows": rows, "n_start": n0, "n": n, "steps": steps,
             "blocks": blocks, "warmup_steps": warmup, "warmup_s": warm,
             "s_per_step": med, "s_per_step_min": min(per_step),
             "s_per_step_max": max(per_step), "us_per_cell_step": med / n * 1e6,
+            "cpu_s_per_step": cpu, "cpu_us_per_cell_step": cpu / n * 1e6,
             "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
 
 
 def full_worker() -> dict:
     import resource
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     import cellsheet
 
     scene = cellsheet.load_scene(SCENE, ["output.path=''"])
     sim = cellsheet.Simulation(scene)
     sim.run()
-    return {"wall_s": time.perf_counter() - t0, "steps": sim.step_index,
+    return {"wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0,
+            "steps": sim.step_index,
             "n_end": len(sim.tissue),
             "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
 
@@ -138,11 +142,13 @@ def plot(rows: list[dict], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6, 4))
-    for impl, style in (("cellsheet", "o-"), ("baseline", "s--")):
-        pts = sorted((r["n"], r["us_per_cell_step"]) for r in rows if r["impl"] == impl)
-        if pts:
-            label = "cellsheet" if impl == "cellsheet" else "scipy Voronoi + shapely"
-            ax.plot(*zip(*pts), style, label=label)
+    for impl, colour in (("cellsheet", "C0"), ("baseline", "C1")):
+        name = "cellsheet" if impl == "cellsheet" else "scipy Voronoi + shapely"
+        for key, style, what in (("us_per_cell_step", "o-", "wall"),
+                                 ("cpu_us_per_cell_step", "s--", "CPU")):
+            pts = sorted((r["n"], r[key]) for r in rows if r["impl"] == impl and key in r)
+            if pts:
+                ax.plot(*zip(*pts), style, color=colour, label=f"{name} ({what})")
     ax.axhline(1.0, color="grey", lw=0.8, ls=":", label="target 1 µs")
     ax.axhline(4.4, color="grey", lw=0.8, ls="-.", label="cellGPU CPU, 4.4 µs")
     ax.set_xscale("log")
@@ -188,12 +194,15 @@ def main() -> None:
             print(f"  measured {impl:<9} N = {r['n']:>8.0f}: {r['s_per_step']:.4f} s/step",
                   file=sys.stderr, flush=True)
 
-    print(f"cost per step (median of blocks; machine: {os.cpu_count()} cores, shared)")
-    print(f"{'N':>8} {'impl':<10} {'s/step':>9} {'µs/cell-step':>13} {'blocks x steps':>15} "
-          f"{'peak RSS MiB':>13} {'warm-up s':>10}")
+    print(f"cost per step (median of blocks; machine: {os.cpu_count()} cores, shared; load "
+          f"average {os.getloadavg()[0]:.1f} at the end). Wall seconds, and the process's own "
+          f"CPU seconds, which a busy machine inflates less")
+    print(f"{'N':>8} {'impl':<10} {'s/step':>9} {'µs/cell-step':>13} {'CPU µs/cell':>12} "
+          f"{'blocks x steps':>15} {'peak RSS MiB':>13} {'warm-up s':>10}")
     for r in rows:
         print(f"{r['n']:8.0f} {r['impl']:<10} {r['s_per_step']:9.4f} "
-              f"{r['us_per_cell_step']:13.2f} {r['blocks']:>7} x {r['steps']:<6} "
+              f"{r['us_per_cell_step']:13.2f} {r['cpu_us_per_cell_step']:12.2f} "
+              f"{r['blocks']:>7} x {r['steps']:<6} "
               f"{r['peak_rss_mib']:13.0f} {r['warmup_s']:10.1f}")
     if not args.no_baseline:
         print("\nbaseline / cellsheet (seconds per step, same run)")
@@ -222,7 +231,8 @@ def main() -> None:
         full = _sub(["--worker", "full"])
         print(f"\nreference run (examples/hexanematic.toml, {full['steps']} steps, 1520 -> "
               f"{full['n_end']} cells, no output), start-up and compilation included:")
-        print(f"  cellsheet: {full['wall_s']:.1f} s wall, peak RSS {full['peak_rss_mib']:.0f} MiB"
+        print(f"  cellsheet: {full['wall_s']:.1f} s wall ({full['cpu_s']:.1f} s CPU), peak RSS "
+              f"{full['peak_rss_mib']:.0f} MiB"
               f"  (target ≤ 30 s: {'met' if full['wall_s'] <= 30 else 'NOT met'})")
         b = next((r for r in rows if r["impl"] == "baseline" and r["rows"] == BASE_ROWS), None)
         if b:
