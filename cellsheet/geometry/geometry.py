@@ -2,7 +2,9 @@
 
 Points of the tessellation: the real cells, their periodic images within the boundary margin,
 the ghosts, and the ghosts' images. Every product is derived from one Delaunay triangulation
-of that set (its dual is the Voronoi diagram), with whole-array numpy only.
+of that set (its dual is the Voronoi diagram): the cells' triangulation (kept from step to
+step by a ``MeshTracker`` when the simulation has one, see ``tracking.py``) with the ghosts
+inserted into it, then one compiled pass over the triangles (``kernels.py``).
 
 Products (the names rules list in ``needs``):
 
