@@ -3,8 +3,10 @@ reference runs (``cellsheet accuracy SCENE.toml -o DIR``; docs/accuracy.md).
 
 A *knob* is one numerical choice with a list of values: the time step (for each integrator),
 the integrator at the scene's time step, and the boundary settings ``ghost_spacing``,
-``alpha_radius``, ``r_offset`` and the Delaunay backend at the scene's time step and
-integrator. Each value is one *setting* (integrator, dt, extra ``--set`` items); a setting that
+``alpha_radius``, ``r_offset``, the Delaunay backend and the way the tessellation is refreshed
+(``boundary.tessellation``) at the scene's time step with the reference integrator
+(``stochastic_heun``, whose own error there is small, so these rows show what the knob
+changes and not the time step's error). Each value is one *setting* (integrator, dt, extra ``--set`` items); a setting that
 two knobs share (Euler at the scene's dt is on the dt curve and on the integrator curve) runs
 once. Every setting is measured twice:
 
@@ -80,7 +82,7 @@ class Setting:
 class Knob:
     """A numerical choice. ``defaults(scene)`` gives its default values for a scene,
     ``parse`` turns one command-line value into a value, ``settings(value, base)`` the
-    settings of one value (``base``: the scene's integrator, the scene's dt)."""
+    settings of one value (``base``: the reference integrator, the scene's dt)."""
 
     name: str
     doc: str
@@ -109,6 +111,12 @@ def _boundary_knob(key: str, factors: tuple[float, ...], doc: str) -> Knob:
                                                             (f"{key}={v!r}",)))])
 
 
+def _choice_knob(key: str, values: tuple[str, ...], doc: str) -> Knob:
+    return Knob(key, doc, defaults=lambda scene: values, parse=str,
+                settings=lambda v, base: [(base[0], Setting(base[0], base[1],
+                                                            (f"{key}={v!r}",)))])
+
+
 def _integrator(text: str) -> str:
     return str(text)
 
@@ -123,10 +131,10 @@ KNOBS: dict[str, Knob] = {k.name: k for k in [
     _boundary_knob("boundary.ghost_spacing", (0.5, 1.0, 2.0), "largest ghost spacing, µm"),
     _boundary_knob("boundary.alpha_radius", (2 / 3, 1.0, 4 / 3), "alpha-shape radius, µm"),
     _boundary_knob("boundary.r_offset", (0.5, 1.0, 1.5), "ghost offset from the alpha shape, µm"),
-    Knob("boundary.triangulator", "Delaunay backend",
-         defaults=lambda scene: ("triangle", "qhull"), parse=str,
-         settings=lambda v, base: [(base[0], Setting(base[0], base[1],
-                                                     (f"boundary.triangulator={v!r}",)))]),
+    _choice_knob("boundary.triangulator", ("triangle", "qhull"), "Delaunay backend"),
+    _choice_knob("boundary.tessellation", ("track", "insert", "rebuild"),
+                 "how the tessellation is refreshed each step: track (the cells' mesh kept "
+                 "and repaired by flips), insert (cells afresh, ghosts inserted), rebuild"),
 ]}
 
 
@@ -221,8 +229,13 @@ def plan_study(scene_path, *, overrides=(), horizon: float = DEFAULT_HORIZON,
     for name in INTEGRATORS:
         if name not in known:
             raise SceneError(f"integrator rule '{name}' is not installed")
-    base = (integ[0], scene.run.dt)
-    chosen = knobs if knobs is not None else [(name, None) for name in KNOBS]
+    # the boundary knobs run at the scene's dt with the reference integrator, whose own error at
+    # that dt is small, so that their rows show the knob's effect rather than the dt's
+    base = (REFERENCE_INTEGRATOR, scene.run.dt)
+    # by default every knob the engine offers (a boundary key this scene schema lacks is left out)
+    chosen = knobs if knobs is not None else [
+        (name, None) for name in KNOBS if not name.startswith("boundary.")
+        or hasattr(scene.boundary, name.split(".", 1)[1])]
     rows = []
     for name, values in chosen:
         knob = KNOBS[name]
@@ -246,7 +259,7 @@ def plan_study(scene_path, *, overrides=(), horizon: float = DEFAULT_HORIZON,
         cls = registry.get(cfg.name)
         if cls is not None and any(hasattr(cls, h) for h in DIVISION_HOOKS + (NOISE_HOOK,)):
             off.append(f"rules.{cfg.name}.enabled=false")
-    plan = Plan(str(scene_path), overrides, float(horizon), int(runs), rows, base[0], base[1],
+    plan = Plan(str(scene_path), overrides, float(horizon), int(runs), rows, integ[0], base[1],
                 Setting(REFERENCE_INTEGRATOR, dt_min / DETERMINISTIC_REFINEMENT),
                 Setting(REFERENCE_INTEGRATOR, dt_min), run_seeds(scene.run.seed, runs),
                 tuple(off))
@@ -613,6 +626,8 @@ def write_png(study: Study, path) -> Path:
             ax.plot([], [], ls="none", marker="x", color="k", label="differs beyond noise")
         ax.set_xscale("log")
         ax.set_yscale("log")
+        ax.xaxis.set_major_locator(matplotlib.ticker.LogLocator(subs=(1.0, 2.0, 5.0)))
+        ax.xaxis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
         ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.set_xlabel(xlabel)
         ax.set_ylabel(ylabel)

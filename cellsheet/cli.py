@@ -79,7 +79,7 @@ def _parser() -> argparse.ArgumentParser:
     acc.add_argument("--knobs", nargs="+", metavar="NAME[=V1,V2,...]",
                      help="knobs to measure (default: all, with their default values): dt, "
                           "integrator, boundary.ghost_spacing, boundary.alpha_radius, "
-                          "boundary.r_offset, boundary.triangulator")
+                          "boundary.r_offset, boundary.triangulator, boundary.tessellation")
     acc.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="override a scene value for every run")
     acc.add_argument("-q", "--quiet", action="store_true", help="no progress or summary")

@@ -120,7 +120,7 @@ def test_cli_writes_the_study(tmp_path, capsys):
     out = tmp_path / "acc"
     code = main(["accuracy", str(SCENE), *[a for s in SMALL for a in ("--set", s)],
                  "-o", str(out), "--horizon", "0.1", "--runs", "2",
-                 "--knobs", "dt=0.02,0.01", "boundary.triangulator"])
+                 "--knobs", "dt=0.02,0.01", "boundary.tessellation"])
     assert code == 0
     text = capsys.readouterr().out
     assert "euler_maruyama: fitted order" in text and "stochastic_heun: fitted order" in text
@@ -129,8 +129,11 @@ def test_cli_writes_the_study(tmp_path, capsys):
     assert [(r["knob"], r["value"], r["integrator"]) for r in rows] == [
         ("dt", "0.02", "euler_maruyama"), ("dt", "0.02", "stochastic_heun"),
         ("dt", "0.01", "euler_maruyama"), ("dt", "0.01", "stochastic_heun"),
-        ("boundary.triangulator", "triangle", "euler_maruyama"),
-        ("boundary.triangulator", "qhull", "euler_maruyama")]
+        ("boundary.tessellation", "track", "stochastic_heun"),
+        ("boundary.tessellation", "insert", "stochastic_heun"),
+        ("boundary.tessellation", "rebuild", "stochastic_heun")]
+    # the three ways of refreshing the tessellation give the same tessellation
+    assert len({r["strong_error"] for r in rows[4:]}) == 1
     assert (out / "accuracy.png").exists()
 
 
