@@ -128,7 +128,8 @@ def _profiles(area, hexatic, defects):
                     p_minus=np.zeros(10), speed=np.ones(10))
 
 
-def _run(seed, *, speed, border_slope, n_end, bulk_speed, area_scale=1.0):
+def _run(seed, *, speed, border_slope, n_end, bulk_speed, area_scale=1.0, birth_x=62.0,
+         area=AREA):
     t = np.arange(0.0, 101.0)
     v = np.full(t.shape, speed)
     v[5] = 1.5 * speed  # an early peak at 5 hr
@@ -138,12 +139,13 @@ def _run(seed, *, speed, border_slope, n_end, bulk_speed, area_scale=1.0):
                                                                                  bulk_speed))
     hexa = [0.3, 0.8, 0.9, 0.85, 0.8, 0.7, 0.65, 0.6, 0.5, 0.4]
     defects = np.array([0.5, 0.1, 0.1, 0.1, 0.1, 0.12, 0.14, 0.16, 0.2, 0.2])
-    prof = {tt: _profiles(AREA * area_scale, hexa, defects) for tt in (20.0, 60.0, 100.0)}
+    prof = {tt: _profiles(area * area_scale, hexa, defects) for tt in (20.0, 60.0, 100.0)}
     angle = np.r_[np.linspace(-90, 90, 40, endpoint=False), np.zeros(5), np.full(5, 10.0)]
     peripheral = np.r_[np.zeros(40, bool), np.ones(10, bool)]
     magnitude = np.where(peripheral, 4.0, 1.0)
     frames = [(0.0, np.arange(10), np.arange(10.0) * 10, np.ones(10)),
-              (100.0, np.r_[np.arange(10), 10], np.r_[np.arange(10.0) * 10, 62.0], np.ones(11))]
+              (100.0, np.r_[np.arange(10), 10], np.r_[np.arange(10.0) * 10, birth_x],
+               np.ones(11))]
     return SimpleNamespace(seed=seed, series=series, profiles=prof,
                            polarity={"magnitude": magnitude, "angle": angle,
                                      "peripheral": peripheral},
@@ -239,6 +241,18 @@ def test_table_flags_differences_and_missing_conditions(conditions):
     for key in ("rd_growth", "rd_area", "beta_speed", "beta_border", "kappa0_bulk_speed",
                 "kappa0_area", "kappa0_hexatic"):
         assert by[key].flag == "n/a" and by[key].ours == "—"
+    # births at the front in two runs and at x = 0.65 in the third: the per-run peaks average
+    # to 0.85, within 0.2 of the boundary layer (0.79), but the mean rate peaks in the front
+    # bin, so the division row differs
+    late_layer = np.array([30.0, 10, 10, 10, 10, 10, 10, 12, 20, 50])
+    front = ConditionRuns("f/c00", "f", _scene(), [
+        _run(s, speed=2.5, border_slope=2.5, n_end=3000, bulk_speed=2, birth_x=x,
+             area=late_layer) for s, x in ((1, 89.0), (2, 89.0), (3, 62.0))])
+    rows = {r.key: r for r in comparison_table([front])[0]}
+    assert rows["boundary_layer"].mean == pytest.approx(0.7875)
+    row = rows["division_peak"]
+    assert row.mean == pytest.approx(0.85) and row.flag == "differs"
+    assert "peak of the mean rate: x = 0.95" in row.detail
     # pairs by seed: a κ = 0 condition with other seeds has nothing to pair with
     zero = ConditionRuns("k/c00", "k", _scene(kappa=0.0), [
         _run(s, speed=1, border_slope=2, n_end=3000, bulk_speed=0.1) for s in (7, 8)])
@@ -252,6 +266,9 @@ def test_written_table(conditions, tmp_path):
     text = md.read_text(encoding="utf-8")
     table = [ln for ln in text.splitlines() if ln.startswith("| ") and not ln.startswith("| #")]
     assert len(table) == len(PAPER)
+    # eight columns: the | of |γ6| and |p| inside a cell are escaped
+    assert all(ln.replace("\\|", "").count("|") == 9 for ln in table), table
+    assert "⟨\\|γ6(x)\\|⟩" in text
     assert "standard deviation between runs" in text and "24 rows agree" in text
     assert "2.50 ± 0.00 (n = 3)" in table[[r.key for r in rows].index("border_speed")]
     with open(path, newline="", encoding="utf-8") as fh:

@@ -135,7 +135,8 @@ PAPER: dict[str, PaperValue] = {
     "division_peak": PaperValue(
         "x where births per unit area over the run peak",
         "at the periphery–bulk interface", "Discussion (first limitation)",
-        "not the first or last bin, and within ±0.2 of our boundary-layer start"),
+        "the ensemble-mean rate peaks in neither the first nor the last bin, within ±0.2 of "
+        "our boundary-layer start"),
 }
 
 
@@ -647,7 +648,7 @@ def comparison_table(conds: list, windows: Windows | None = None) -> tuple[list[
         lo, hi = w.early
         mean, std, n = ens(ref, "speed_peak_time")
         ok = (lo < mean < hi - 1e-6 * max(hi, 1.0)) if np.isfinite(mean) else None
-        add("speed_peak_time", mean, std, n, name(ref), ok, fmt=".3g")
+        add("speed_peak_time", mean, std, n, name(ref), ok, fmt=".1f")
     else:
         single("speed_peak", None, None)
         single("speed_peak_time", None, None)
@@ -775,11 +776,13 @@ def comparison_table(conds: list, windows: Windows | None = None) -> tuple[list[
         bl = ens(ref, "boundary_layer")[0]
         rate = _mean_of_profiles(metrics[ref.name], "births_rate")
         births_n = np.mean([m["births_total"] for m in metrics[ref.name]])
-        peak_of_mean = profile_peak(rate) if rate is not None else math.nan
+        peak_of_mean = (profile_peak(rate) if rate is not None and births_n > 0
+                        else math.nan)
         ok = None
-        if np.isfinite(mean) and np.isfinite(bl):
+        if np.isfinite(mean) and np.isfinite(bl) and np.isfinite(peak_of_mean):
             c = bin_centres(NBINS)
-            ok = bool(c[0] + 1e-9 < mean < c[-1] - 1e-9 and abs(mean - bl) <= 0.2)
+            ok = bool(c[0] + 1e-9 < peak_of_mean < c[-1] - 1e-9
+                      and abs(peak_of_mean - bl) <= 0.2)
         det = (f"births per run: {births_n:.0f}; peak of the mean rate: x = {peak_of_mean:.2f}; "
                f"interface (boundary-layer start): {bl:.2f}")
         if rate is not None:
@@ -819,6 +822,11 @@ def _group_name(g, key) -> str:
 
 
 # -- writing ---------------------------------------------------------------------------------
+def _cell(text: str) -> str:
+    """A Markdown table cell: | inside it (|γ6|, |p|) escaped."""
+    return str(text).replace("|", "\\|")
+
+
 CSV_FIELDS = ["key", "quantity", "paper", "source", "criterion", "condition", "mean", "std",
               "n", "flag", "detail"]
 
@@ -838,8 +846,8 @@ def write_table(rows: list[Row], info: dict, figdir) -> tuple[Path, Path]:
     ]
     for k, r in enumerate(rows, 1):
         ours = r.ours + (f"; {r.detail}" if r.detail else "")
-        lines.append(f"| {k} | {r.quantity} | {r.paper} | {r.source} | {ours} | {r.condition} "
-                     f"| {r.criterion} | {r.flag} |")
+        cells = [str(k), r.quantity, r.paper, r.source, ours, r.condition, r.criterion, r.flag]
+        lines.append("| " + " | ".join(_cell(c) for c in cells) + " |")
     agree = sum(r.flag == "agrees" for r in rows)
     differ = sum(r.flag == "differs" for r in rows)
     na = sum(r.flag == "n/a" for r in rows)
