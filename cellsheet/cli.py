@@ -67,7 +67,7 @@ def _parser() -> argparse.ArgumentParser:
                      help="at most this many frames in each movie (0: no movie)")
     fig.add_argument("-q", "--quiet", action="store_true", help="do not list the files written")
 
-    acc = sub.add_parser("accuracy", help="error against wall time of every numerical knob "
+    acc = sub.add_parser("accuracy", help="error and cost (time) of every numerical knob "
                                           "(dt, integrator, boundary settings)")
     acc.add_argument("scene", help="scene TOML file")
     acc.add_argument("-o", "--output", metavar="DIR",
