@@ -209,8 +209,12 @@ def test_frame_snapshot_matches_the_live_simulation(small_run):
     np.testing.assert_array_equal(snap.geometry.areas, snap.area)
     np.testing.assert_array_equal(snap.geometry.coordination, snap.coordination)
     np.testing.assert_array_equal(snap.area, live.area)
-    np.testing.assert_array_equal(snap.hexatic, live.hexatic)
-    np.testing.assert_array_equal(snap.polarity.magnitude, live.polarity.magnitude)
+    # the live run keeps its mesh from step to step, the snapshot triangulates afresh: where
+    # points are cocircular the two may pick the other diagonal, which leaves a duplicate
+    # polygon vertex that differs in the last bits (areas are unaffected)
+    np.testing.assert_allclose(snap.hexatic, live.hexatic, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(snap.polarity.magnitude, live.polarity.magnitude, rtol=0,
+                               atol=1e-12)
     np.testing.assert_array_equal(profiles(snap).area, profiles(live).area)
     np.testing.assert_allclose(snap.centroids, sim.geometry.centroids, atol=1e-9)
     f = vector_field(snap, "motility")
