@@ -555,6 +555,21 @@ def _bins(points, size):
 
 
 @njit(cache=True)
+def _near(px, py, x0, y0, size, nx, ny, start, items, out):
+    """The items in the 3 x 3 bins around (px, py), written to ``out``; returns how many."""
+    bx = int(np.floor((px - x0) / size))
+    by = int(np.floor((py - y0) / size))
+    c = 0
+    for cx in range(max(bx - 1, 0), min(bx + 2, nx)):
+        for cy in range(max(by - 1, 0), min(by + 2, ny)):
+            b = cx * ny + cy
+            for s in range(start[b], start[b + 1]):
+                out[c] = items[s]
+                c += 1
+    return c
+
+
+@njit(cache=True)
 def too_close(g, seg, mid, half, lonely, tol):
     """Candidates within ``tol`` of a lone point (distance <= tol) or closer than ``tol`` to a
     boundary edge (the segment distance, clamped to its ends)."""
@@ -569,26 +584,22 @@ def too_close(g, seg, mid, half, lonely, tol):
         return out
     size = tol + half.max()
     x0, y0, nx, ny, start, items = _bins(mid, size)
+    near = np.empty(seg.shape[0], dtype=np.int64)
     for i in range(g.shape[0]):
         if out[i]:
             continue
-        bx = int(np.floor((g[i, 0] - x0) / size))
-        by = int(np.floor((g[i, 1] - y0) / size))
-        for cx in range(max(bx - 1, 0), min(bx + 2, nx)):
-            for cy in range(max(by - 1, 0), min(by + 2, ny)):
-                b = cx * ny + cy
-                for s in range(start[b], start[b + 1]):
-                    e = items[s]
-                    px = seg[e, 0, 0]
-                    py = seg[e, 0, 1]
-                    dx = seg[e, 1, 0] - px
-                    dy = seg[e, 1, 1] - py
-                    gx = g[i, 0] - px
-                    gy = g[i, 1] - py
-                    t = (gx * dx + gy * dy) / (dx * dx + dy * dy)
-                    t = min(max(t, 0.0), 1.0)
-                    if np.hypot(gx - t * dx, gy - t * dy) < tol:
-                        out[i] = True
+        for q in range(_near(g[i, 0], g[i, 1], x0, y0, size, nx, ny, start, items, near)):
+            e = near[q]
+            px = seg[e, 0, 0]
+            py = seg[e, 0, 1]
+            dx = seg[e, 1, 0] - px
+            dy = seg[e, 1, 1] - py
+            gx = g[i, 0] - px
+            gy = g[i, 1] - py
+            t = (gx * dx + gy * dy) / (dx * dx + dy * dy)
+            t = min(max(t, 0.0), 1.0)
+            if np.hypot(gx - t * dx, gy - t * dy) < tol:
+                out[i] = True
     return out
 
 
@@ -607,24 +618,20 @@ def clear_edges(ghosts, seg, mid, half, rounds):
     size = half.max()
     x0, y0, nx, ny, start, items = _bins(mid, size)
     deepest = np.empty(k, dtype=np.int64)
+    near = np.empty(seg.shape[0], dtype=np.int64)
     for _ in range(rounds + 1):
         any_inside = False
         for i in range(k):
             best = 0.0
             deepest[i] = -1
-            bx = int(np.floor((g[i, 0] - x0) / size))
-            by = int(np.floor((g[i, 1] - y0) / size))
-            for cx in range(max(bx - 1, 0), min(bx + 2, nx)):
-                for cy in range(max(by - 1, 0), min(by + 2, ny)):
-                    b = cx * ny + cy
-                    for s in range(start[b], start[b + 1]):
-                        e = items[s]
-                        dx = g[i, 0] - mid[e, 0]
-                        dy = g[i, 1] - mid[e, 1]
-                        depth = half[e] - np.sqrt(dx * dx + dy * dy)
-                        if depth > best or (depth > 0.0 and depth == best and e < deepest[i]):
-                            best = depth
-                            deepest[i] = e
+            for q in range(_near(g[i, 0], g[i, 1], x0, y0, size, nx, ny, start, items, near)):
+                e = near[q]
+                dx = g[i, 0] - mid[e, 0]
+                dy = g[i, 1] - mid[e, 1]
+                depth = half[e] - np.sqrt(dx * dx + dy * dy)
+                if depth > best or (depth > 0.0 and depth == best and e < deepest[i]):
+                    best = depth
+                    deepest[i] = e
             inside[i] = deepest[i] >= 0
             any_inside = any_inside or inside[i]
         if not any_inside:
