@@ -546,6 +546,7 @@ class Simulation:
         self.step_index = int(state["step"])
         self.rng.bit_generator.state = state["rng"]
         self._geometry = None
+        self._tracker = MeshTracker(self.boundary)  # the kept mesh was of another state
 
     # -- profile ----------------------------------------------------------------------------
     def profile_report(self, steps: int | None = None) -> str:
