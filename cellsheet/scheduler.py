@@ -14,6 +14,7 @@ from .boundary import Boundary
 from .errors import InitialConditionError, Interrupted, NumericalInstabilityError, PluginError
 from .geometry import PRODUCTS, Geometry
 from .geometry.tracking import MeshTracker
+from .geometry import kernels
 from .hooks.manager import (available_rules, check_contracts, check_pending, make_manager,
                             providers, register, rule_version)
 from .initial import hexagonal_sheet, read_positions
@@ -336,8 +337,7 @@ class Simulation:
             local = np.maximum(geo.areas, 0.0)
             if "neighbours" in geo.__dict__:
                 nb = geo.neighbours
-                local = local.copy()
-                np.minimum.at(local, nb.i, np.maximum(geo.areas[nb.j], 0.0))
+                local = kernels.smallest_around(local, nb.i, nb.j)
             limit = self.scene.run.max_step_fraction * np.sqrt(local / np.pi)
             with np.errstate(divide="ignore", invalid="ignore"):
                 ratio = np.where(limit > 0, jump / limit, np.where(jump > 0, np.inf, 0.0))

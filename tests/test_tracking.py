@@ -89,3 +89,23 @@ def test_removed_cells_rebuild_the_mesh():
     fast = Geometry(pts[keep], b, ids=keep, tracker=tracker)
     assert_same(fast, scratch(fast))
     assert tracker.rebuilds == 2
+
+
+@PROPERTY
+@given(st.integers(0, 2**32 - 1), st.integers(1, 40), st.integers(0, 200))
+def test_edge_reductions_match_numpy(seed, n, e):
+    """The compiled reductions over neighbour edges give numpy's numbers exactly."""
+    from cellsheet.geometry import kernels, sum_differences, sum_per_cell
+
+    rng = np.random.default_rng(seed)
+    i, j = rng.integers(0, n, e), rng.integers(0, n, e)
+    values = rng.normal(size=(n, 2))
+    np.testing.assert_array_equal(sum_differences(i, j, values, n),
+                                  sum_per_cell(i, values[j] - values[i], n))
+    area = rng.uniform(0.0, 10.0, n)
+    if n > 2:
+        area[rng.integers(0, n)] = np.nan
+    expected = area.copy()
+    with np.errstate(invalid="ignore"):  # NaN against a number
+        np.minimum.at(expected, i, area[j])
+    np.testing.assert_array_equal(kernels.smallest_around(area, i, j), expected)

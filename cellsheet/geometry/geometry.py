@@ -43,6 +43,15 @@ def sum_per_cell(rows: np.ndarray, vectors: np.ndarray, n: int) -> np.ndarray:
                             np.bincount(rows, weights=vectors[:, 1], minlength=n)])
 
 
+def sum_differences(rows: np.ndarray, cols: np.ndarray, values: np.ndarray,
+                    n: int) -> np.ndarray:
+    """(n, 2): for each edge i -> j, add values[j] - values[i] to cell i (e.g. alignment
+    β Σ_j (m_j - m_i)); one compiled pass, the same numbers as ``sum_per_cell`` of the
+    differences."""
+    return kernels.sum_differences(rows, cols, np.ascontiguousarray(values, dtype=np.float64),
+                                   n)
+
+
 # A Voronoi edge shorter than this (µm) is a degenerate contact of cocircular points
 # (square lattice), not a shared edge.
 DEGENERATE_EDGE = 1e-9

@@ -655,3 +655,29 @@ def clear_edges(ghosts, seg, mid, half, rounds):
             g[i, 0] = mid[e, 0] + ux * (half[e] * reach)
             g[i, 1] = mid[e, 1] + uy * (half[e] * reach)
     return g, inside
+
+
+# -- reductions over the neighbour edges --------------------------------------------------------
+@njit(cache=True)
+def smallest_around(values, i, j):
+    """For each cell, the smallest of its own value and those of its neighbours j over the
+    edges i -> j (a NaN anywhere in that set wins, as with ``np.minimum``)."""
+    out = values.copy()
+    for k in range(i.shape[0]):
+        v = values[j[k]]
+        if v < out[i[k]] or v != v:
+            out[i[k]] = v
+    return out
+
+
+@njit(cache=True)
+def sum_differences(i, j, values, n):
+    """(n, 2): for each cell i, the sum over its edges i -> j of values[j] - values[i], added
+    edge by edge in order (the same rounding as ``sum_per_cell`` of the differences)."""
+    out = np.zeros((n, 2))
+    for k in range(i.shape[0]):
+        a = i[k]
+        b = j[k]
+        out[a, 0] += values[b, 0] - values[a, 0]
+        out[a, 1] += values[b, 1] - values[a, 1]
+    return out

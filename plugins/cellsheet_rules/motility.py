@@ -5,7 +5,7 @@ from __future__ import annotations
 import attrs
 import numpy as np
 
-from cellsheet.geometry import sum_per_cell
+from cellsheet.geometry import sum_differences
 from cellsheet.hooks import Rule, hookimpl
 from cellsheet.scene import param
 
@@ -88,7 +88,7 @@ class Alignment(Rule):
             return None
         nb = geometry.neighbours
         m = tissue.motility
-        return self.params.beta * sum_per_cell(nb.i, m[nb.j] - m[nb.i], len(tissue))
+        return self.params.beta * sum_differences(nb.i, nb.j, m, len(tissue))
 
 
 class FrontBias(Rule):
