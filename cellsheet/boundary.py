@@ -30,18 +30,19 @@ class Ghosts:
 
 @attrs.frozen(eq=False)
 class CellMesh:
-    """Delaunay triangulation of the cells, their periodic images and four far frame corners.
+    """Delaunay triangulation of the cells, their periodic images, a ring of anchors and four
+    far frame corners (``tracking.anchors_and_frame``).
 
     The frame encloses every ghost, so the ghosts can be inserted into this triangulation
     instead of triangulating everything again. It changes no triangle that matters: a
     triangle of circumradius <= alpha_radius has an empty circle with or without points that
     far away, and a cell enclosed by ghosts never reaches them (one that does is open)."""
 
-    points: np.ndarray  # (K, 2): cells, their images, then the frame
-    source: np.ndarray  # (K,) cell of each point, -1 for the frame
+    points: np.ndarray  # (K, 2): cells, their images, then anchors and frame
+    source: np.ndarray  # (K,) cell of each point, -1 for anchors and frame
     triangles: np.ndarray  # (M, 3) counter-clockwise
     neighbours: np.ndarray  # (M, 3) triangle opposite each corner, -1 on the hull
-    frame: tuple  # (first, end) rows of the frame corners
+    frame: tuple  # (first, end) rows of the anchors and frame corners
 
 
 @attrs.define
@@ -105,20 +106,17 @@ class Boundary:
         return mesh.points[bnd], mesh.points[~covered]
 
     def cell_mesh(self, points: np.ndarray) -> CellMesh:
-        """Delaunay triangulation of the cells, their images and a far frame."""
+        """Delaunay triangulation of the cells, their images, and the anchors and far frame
+        that the kept mesh uses too (``tracking.anchors_and_frame``)."""
+        from .geometry.tracking import anchors_and_frame
+
         ext, src = self.periodic_images(points)
-        reach = 2.0 * (2.0 * self.alpha_radius + self.r_offset + self.ghost_spacing) + 10.0
-        if len(ext):
-            lo, hi = ext.min(axis=0), ext.max(axis=0)
-        else:
-            lo = hi = np.zeros(2)
-        centre = 0.5 * (lo + hi)
-        half = 0.5 * float(np.max(hi - lo)) + reach
-        frame = centre + half * np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
-        k = len(ext)
-        pts = np.concatenate([ext, frame])
+        lo, hi = (ext.min(axis=0), ext.max(axis=0)) if len(ext) else (np.zeros(2),) * 2
+        anchors, frame, _ = anchors_and_frame(lo, hi, self)
+        k, f = len(ext), len(anchors) + len(frame)
+        pts = np.concatenate([ext, anchors, frame])
         tris, nbr = delaunay_adjacency(pts, self.backend)
-        return CellMesh(pts, np.concatenate([src, np.full(4, -1)]), tris, nbr, (k, k + 4))
+        return CellMesh(pts, np.concatenate([src, np.full(f, -1)]), tris, nbr, (k, k + f))
 
     def _alpha_complex(self, points: np.ndarray, mesh: CellMesh | None = None):
         """(cells' mesh, boundary edges as index pairs (E, 2), covered mask)."""
@@ -126,8 +124,9 @@ class Boundary:
             mesh = self.cell_mesh(points)
         _, radius = circumcenters(mesh.points, mesh.triangles)
         bnd, covered = kernels.alpha_boundary(mesh.triangles, mesh.neighbours, radius,
-                                              float(self.alpha_radius), len(mesh.points))
-        covered[mesh.frame[0]:mesh.frame[1]] = True  # the frame is not a lone cell
+                                              float(self.alpha_radius), len(mesh.points),
+                                              mesh.frame[0])
+        covered[mesh.frame[0]:mesh.frame[1]] = True  # anchors and frame are not lone cells
         return mesh, bnd, covered
 
     def alpha_shape(self, points: np.ndarray):

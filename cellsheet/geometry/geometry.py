@@ -118,7 +118,7 @@ class Geometry:
     def _cells(self):
         """One compiled pass over the triangles: per-cell sums and the directed edges."""
         ext, _, _, tris, nbr, cc, frame = self._mesh
-        (area, mom, far, far_t, src, dst, left, length, open_cell,
+        (area, mom, far, far_t, src, dst, length, open_cell,
          lost) = kernels.voronoi_cells(ext, tris, nbr, cc, self.n, frame[0], frame[1])
         if lost >= 0:
             self._lost(lost)

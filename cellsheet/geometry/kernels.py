@@ -73,7 +73,7 @@ def voronoi_cells(pts, tris, nbr, cc, n, frame0, frame1):
     cell that reaches it is open, like one on the hull).
 
     Returns (areas (n,), moments (n, 2) about the particle, furthest vertex distance (n,) and
-    triangle (n,), edge arrays grouped by source cell: src, dst, left triangle, length,
+    triangle (n,), edge arrays grouped by source cell: src, dst, length,
     the first cell with an open star (-1 if none), the first cell in no triangle (-1)).
 
     Each corner (t, k) of a cell p adds the two sub-triangles (p, mid(p,q), c_t) and
@@ -113,7 +113,6 @@ def voronoi_cells(pts, tris, nbr, cc, n, frame0, frame1):
     far_t = np.full(n, -1, dtype=np.int64)
     src = np.empty(e, dtype=np.int64)
     dst = np.empty(e, dtype=np.int64)
-    left = np.empty(e, dtype=np.int64)
     length = np.empty(e)
     open_cell = -1
     for p in range(n):
@@ -158,7 +157,6 @@ def voronoi_cells(pts, tris, nbr, cc, n, frame0, frame1):
                 open_cell = p
             src[j] = p
             dst[j] = q
-            left[j] = t
             other = nbr[t, (k + 2) % 3]  # the triangle right of p -> q
             if other < 0:
                 length[j] = np.inf
@@ -166,16 +164,21 @@ def voronoi_cells(pts, tris, nbr, cc, n, frame0, frame1):
                 dx = cc[t, 0] - cc[other, 0]
                 dy = cc[t, 1] - cc[other, 1]
                 length[j] = np.sqrt(dx * dx + dy * dy)
-    return area, mom, far, far_t, src, dst, left, length, open_cell, lost
+    return area, mom, far, far_t, src, dst, length, open_cell, lost
 
 
 @njit(cache=True)
-def alpha_boundary(tris, nbr, radius, alpha, k_points):
-    """Boundary of the alpha complex: the sides of kept triangles (circumradius <= alpha)
-    whose neighbour across is not kept, oriented with the kept triangle on their left, and
-    which points belong to no kept triangle."""
+def alpha_boundary(tris, nbr, radius, alpha, k_points, first_fixed):
+    """Boundary of the alpha complex: the sides of kept triangles (circumradius <= alpha, all
+    corners cells or their images, i.e. below row ``first_fixed`` where anchors and frame
+    begin) whose neighbour across is not kept, oriented with the kept triangle on their left,
+    and which points belong to no kept triangle."""
     m = tris.shape[0]
     kept = radius <= alpha
+    for t in range(m):
+        if (tris[t, 0] >= first_fixed or tris[t, 1] >= first_fixed
+                or tris[t, 2] >= first_fixed):
+            kept[t] = False
     covered = np.zeros(k_points, dtype=np.bool_)
     nb = 0
     for t in range(m):

@@ -85,7 +85,7 @@ class MeshTracker:
         ext = self._copies(positions, src, wind)
         lo = ext.min(axis=0) if len(ext) else np.zeros(2)
         hi = ext.max(axis=0) if len(ext) else np.zeros(2)
-        anchors, frame, self._inner = _anchors_and_frame(lo, hi, b)
+        anchors, frame, self._inner = anchors_and_frame(lo, hi, b)
         self._src, self._wind = src, wind
         self._pts = np.concatenate([ext, anchors, frame])
         self._tris, self._nbr = delaunay_adjacency(self._pts, b.backend)
@@ -161,7 +161,7 @@ class MeshTracker:
         return True
 
 
-def _anchors_and_frame(lo: np.ndarray, hi: np.ndarray, b):
+def anchors_and_frame(lo: np.ndarray, hi: np.ndarray, b):
     """Fixed points around the box [lo, hi] of the copies: a ring of anchors one alpha
     diameter and a little more outside it, every alpha_radius, and four far frame corners.
 
