@@ -11,7 +11,12 @@ import numpy as np
 import pytest
 
 from cellsheet import Boundary, Geometry
-from cellsheet_rules.forces import PairPotential, Propulsion, VelocityDamping, pair_force
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from cellsheet_rules.forces import (PairPotential, Propulsion, VelocityDamping, pair_force,
+                                   pair_force_numpy)
+from cellsheet_rules.kernels import pair_force_sum
 
 from conftest import lattice, make_sim, min_image, tissue_at
 
@@ -148,6 +153,22 @@ def test_pair_potential_equals_hand_sum_over_neighbours():
     assert np.ptp(geo.areas) > 0.5
     wrong = hand_sum(pts, geo, H, use_area_of="j")
     assert np.abs(wrong - got).max() > 1e-3 * scale
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 40), e=st.integers(0, 300))
+def test_compiled_pair_force_equals_numpy_to_the_last_bit(seed, n, e):
+    # includes coincident cells (r = 0), zero and negative areas, and both force branches
+    rng = np.random.default_rng(seed)
+    i = np.sort(rng.integers(0, n, e))
+    sep = rng.normal(0.0, 3.0, (e, 2))
+    sep[rng.random(e) < 0.1] = 0.0
+    areas = rng.uniform(-1.0, 20.0, n)
+    areas[rng.random(n) < 0.1] = 0.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        want = pair_force_numpy(i, sep, areas, U0, U1, R_A, n)
+        got = pair_force_sum(i, sep, areas, U0, U1, R_A, n)
+    np.testing.assert_array_equal(got, want)
 
 
 def test_one_euler_step_applies_the_pair_force_explicitly():

@@ -115,20 +115,31 @@ def voronoi_cells(pts, tris, nbr, cc, n, frame0, frame1):
     dst = np.empty(e, dtype=np.int64)
     length = np.empty(e)
     open_cell = -1
+    widest = 0
+    for p in range(n):
+        widest = max(widest, count[p + 1] - count[p])
+    qx = np.empty(widest)  # the star of one cell: coordinates of each corner's q
+    qy = np.empty(widest)
     for p in range(n):
         lo = count[p]
         hi = count[p + 1]
-        for i in range(lo + 1, hi):  # insertion sort of the star by q
+        for i in range(lo, hi):  # insertion sort of the star by q (x, then y)
             t0 = ct[i]
             k0 = ck[i]
             q0 = tris[t0, (k0 + 1) % 3]
+            x0 = pts[q0, 0]
+            y0 = pts[q0, 1]
             j = i - 1
-            while j >= lo and _before(pts, q0, tris[ct[j], (ck[j] + 1) % 3]):
+            while j >= lo and (x0 < qx[j - lo] or (x0 == qx[j - lo] and y0 < qy[j - lo])):
                 ct[j + 1] = ct[j]
                 ck[j + 1] = ck[j]
+                qx[j + 1 - lo] = qx[j - lo]
+                qy[j + 1 - lo] = qy[j - lo]
                 j -= 1
             ct[j + 1] = t0
             ck[j + 1] = k0
+            qx[j + 1 - lo] = x0
+            qy[j + 1 - lo] = y0
         px = pts[p, 0]
         py = pts[p, 1]
         for j in range(lo, hi):
@@ -484,6 +495,40 @@ def repair(pts, tris, nbr, m, max_flips):
                     top += 1
             break  # t changed: its sides are checked again when it comes round
     return flips
+
+
+@njit(cache=True)
+def sort_triangles(tris, nbr, rank):
+    """The triangles reordered by the smallest ``rank`` of their corners (a counting sort,
+    stable), with the adjacency renumbered to match.
+
+    The per-cell pass visits cells in row order and, for each, the triangles around it; with
+    the triangles in this order those are close together in memory. On a large sheet that
+    halves the pass's time (it is bound by cache misses); no number changes, since every
+    product is summed in an order set by coordinates alone."""
+    m = tris.shape[0]
+    k = rank.shape[0]
+    key = np.empty(m, dtype=np.int64)
+    count = np.zeros(k + 1, dtype=np.int64)
+    for t in range(m):
+        r = min(rank[tris[t, 0]], rank[tris[t, 1]], rank[tris[t, 2]])
+        key[t] = r
+        count[r + 1] += 1
+    for r in range(k):
+        count[r + 1] += count[r]
+    slot = np.empty(m, dtype=np.int64)
+    for t in range(m):
+        slot[t] = count[key[t]]
+        count[key[t]] += 1
+    out_t = np.empty_like(tris)
+    out_n = np.empty_like(nbr)
+    for t in range(m):
+        s = slot[t]
+        for c in range(3):
+            out_t[s, c] = tris[t, c]
+            o = nbr[t, c]
+            out_n[s, c] = slot[o] if o >= 0 else -1
+    return out_t, out_n
 
 
 @njit(cache=True)

@@ -25,6 +25,8 @@ class MeshTracker:
     """Maintains the cells' mesh of one boundary across steps (see the module doc)."""
 
     STALE_FRACTION = 0.2
+    RESORT_FRACTION = 0.1  # re-sort the triangles once this many are new or flipped
+
 
     def __init__(self, boundary):
         self.boundary = boundary
@@ -32,6 +34,7 @@ class MeshTracker:
         self.rebuilds = 0
         self.repairs = 0
         self.flips = 0
+        self._unsorted = 0  # triangles made or flipped since the last sort
 
     # -- the mesh for new positions -----------------------------------------------------------
     def mesh(self, positions: np.ndarray, ids: np.ndarray):
@@ -41,8 +44,22 @@ class MeshTracker:
         n = len(positions)
         if not self._update(positions, ids) or np.count_nonzero(self._wind == 0) != n:
             self._rebuild(positions, ids)
-        # output order: the copy of each cell inside the strip first (row order), then the
-        # other images, then the frame
+        order, label = self._order()
+        if self._unsorted > self.RESORT_FRACTION * len(self._tris):
+            # keep the triangles in the order the per-cell pass reads them
+            self._tris, self._nbr = kernels.sort_triangles(self._tris, self._nbr, label)
+            self._unsorted = 0
+        k = len(self._src)
+        f = len(self._pts) - k
+        pts = self._pts[order]
+        tris = label[self._tris]
+        source = np.concatenate([self._src[order[:k]], np.full(f, -1)])
+        return CellMesh(pts, source, tris, self._nbr.copy(), (k, k + f))
+
+    def _order(self):
+        """Output order of the tracked points (the copy of each cell inside the strip first,
+        in row order, then the other images, then the frame) and each point's output row."""
+        n = np.count_nonzero(self._wind == 0)
         k = len(self._src)
         original = np.flatnonzero(self._wind == 0)
         is_orig = np.zeros(k, dtype=bool)
@@ -50,15 +67,11 @@ class MeshTracker:
         f = len(self._pts) - k  # anchors and frame
         order = np.empty(k + f, dtype=np.int64)
         order[self._src[original]] = original
-        rest = np.flatnonzero(~is_orig)
-        order[n:k] = rest
+        order[n:k] = np.flatnonzero(~is_orig)
         order[k:] = np.arange(k, k + f)
         label = np.empty(k + f, dtype=np.int64)
         label[order] = np.arange(k + f)
-        pts = self._pts[order]
-        tris = label[self._tris]
-        source = np.concatenate([self._src[order[:k]], np.full(f, -1)])
-        return CellMesh(pts, source, tris, self._nbr.copy(), (k, k + f))
+        return order, label
 
     def _required(self, positions: np.ndarray):
         """(cell, winding) of every copy the strip needs: each cell, and its image across the
@@ -91,6 +104,7 @@ class MeshTracker:
         self._tris, self._nbr = delaunay_adjacency(self._pts, b.backend)
         self._ids = np.array(ids, copy=True)
         self._last_y = positions[:, 1].copy()
+        self._unsorted = len(self._tris) + 1  # sort before first use
         self.rebuilds += 1
 
     def _update(self, positions: np.ndarray, ids: np.ndarray) -> bool:
@@ -158,6 +172,7 @@ class MeshTracker:
         self._last_y = positions[:, 1].copy()
         self.repairs += 1
         self.flips += flips
+        self._unsorted += 2 * flips + (len(tris) - m)
         return True
 
 

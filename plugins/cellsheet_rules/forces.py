@@ -15,6 +15,8 @@ from cellsheet.geometry import sum_per_cell
 from cellsheet.hooks import Rule, hookimpl
 from cellsheet.scene import param
 
+from .kernels import pair_force_sum
+
 
 class VelocityDamping(Rule):
     """-α₁ v."""
@@ -82,12 +84,18 @@ class PairPotential(Rule):
     def cellsheet_velocity_drift(self, tissue, geometry):
         nb = geometry.neighbours
         p = self.params
-        sep = nb.separation
-        r = np.hypot(sep[:, 0], sep[:, 1])
-        a = np.sqrt(np.maximum(geometry.areas, 0.0) / np.pi)[nb.i]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            f = np.where(r > 0, pair_force(r, a, p.U0, p.U1, p.r_a) / r, 0.0)
-        return sum_per_cell(nb.i, f[:, None] * sep, len(tissue))
+        # compiled; the same numbers as pair_force_numpy (tested)
+        return pair_force_sum(nb.i, nb.separation, geometry.areas, p.U0, p.U1, p.r_a,
+                              len(tissue))
+
+
+def pair_force_numpy(i, sep, areas, U0, U1, r_a, n):
+    """The pair-force sum written with numpy (the reference for the compiled one)."""
+    r = np.hypot(sep[:, 0], sep[:, 1])
+    a = np.sqrt(np.maximum(areas, 0.0) / np.pi)[i]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f = np.where(r > 0, pair_force(r, a, U0, U1, r_a) / r, 0.0)
+    return sum_per_cell(i, f[:, None] * sep, n)
 
 
 class Wall(Rule):

@@ -1,0 +1,59 @@
+"""Compiled edge loops of the rules (numba, cached on disk like ``cellsheet.geometry.kernels``).
+
+The pair force is a sum over the directed neighbour edges i -> j. Written with numpy it takes
+some fifteen passes over the edge arrays; here it is two loops around one numpy call. The
+exponential stays numpy's (its SIMD exp rounds differently from the C library's that numba
+calls), and every other operation is the one numpy performs, in the same order, so the result
+equals ``sum_per_cell(i, pair_force(r, a, ...) / r * sep)`` to the last bit (tested).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, error_model="numpy")  # IEEE division, as numpy
+def _pair_exponent(i, sep, a_cell):
+    """Per edge: distance r, the repulsive scale a of the cell i, and -(r/a)²."""
+    e = i.shape[0]
+    r = np.empty(e)
+    a = np.empty(e)
+    arg = np.empty(e)
+    for k in range(e):
+        rk = np.hypot(sep[k, 0], sep[k, 1])
+        ak = a_cell[i[k]]
+        q = rk / ak
+        r[k] = rk
+        a[k] = ak
+        arg[k] = -(q * q)
+    return r, a, arg
+
+
+@njit(cache=True, error_model="numpy")  # IEEE division, as numpy
+def _pair_sum(i, sep, r, a, gauss, two_u0, two_u1, r_a, n):
+    """Σ over edges of F(r)/r · (r_i - r_j) into cell i, F = 2U0 r/a² e^{-(r/a)²} - 2U1 (r-a-r_a)₊."""
+    out = np.zeros((n, 2))
+    for k in range(i.shape[0]):
+        rk = r[k]
+        if rk > 0:
+            ak = a[k]
+            repel = two_u0 * rk / (ak * ak) * gauss[k]
+            stretch = rk - ak - r_a
+            attract = two_u1 * stretch if stretch > 0.0 else 0.0
+            f = (repel - attract) / rk
+        else:
+            f = 0.0
+        out[i[k], 0] += f * sep[k, 0]
+        out[i[k], 1] += f * sep[k, 1]
+    return out
+
+
+def pair_force_sum(i: np.ndarray, sep: np.ndarray, areas: np.ndarray, U0: float, U1: float,
+                   r_a: float, n: int) -> np.ndarray:
+    """(n, 2): Σ_j -∇U(r_ij, A_i) over the directed edges i -> j with separations ``sep``,
+    a(A) = √(A/π)."""
+    a_cell = np.sqrt(np.maximum(areas, 0.0) / np.pi)
+    sep = np.ascontiguousarray(sep, dtype=np.float64)
+    r, a, arg = _pair_exponent(i, sep, a_cell)
+    return _pair_sum(i, sep, r, a, np.exp(arg), 2.0 * U0, 2.0 * U1, float(r_a), n)
