@@ -10,6 +10,8 @@ face free space and are the "front" ghosts that bias motility (the paper's g_i).
 
 from __future__ import annotations
 
+from functools import cached_property
+
 import attrs
 import numpy as np
 import shapely
@@ -28,7 +30,7 @@ class Ghosts:
     mesh: "CellMesh | None" = attrs.field(default=None, eq=False, repr=False)
 
 
-@attrs.frozen(eq=False)
+@attrs.frozen(eq=False, slots=False)
 class CellMesh:
     """Delaunay triangulation of the cells, their periodic images, a ring of anchors and four
     far frame corners (``tracking.anchors_and_frame``).
@@ -43,6 +45,13 @@ class CellMesh:
     triangles: np.ndarray  # (M, 3) counter-clockwise
     neighbours: np.ndarray  # (M, 3) triangle opposite each corner, -1 on the hull
     frame: tuple  # (first, end) rows of the anchors and frame corners
+
+    @cached_property
+    def circumcentres(self) -> tuple[np.ndarray, np.ndarray]:
+        """(circumcentres (M, 2), circumradii (M,)) of the triangles; the alpha shape reads
+        the radii, and the tessellation with the ghosts keeps the centres of every triangle
+        the ghosts left alone."""
+        return circumcenters(self.points, self.triangles)
 
 
 @attrs.define
@@ -122,7 +131,7 @@ class Boundary:
         """(cells' mesh, boundary edges as index pairs (E, 2), covered mask)."""
         if mesh is None:
             mesh = self.cell_mesh(points)
-        _, radius = circumcenters(mesh.points, mesh.triangles)
+        _, radius = mesh.circumcentres
         bnd, covered = kernels.alpha_boundary(mesh.triangles, mesh.neighbours, radius,
                                               float(self.alpha_radius), len(mesh.points),
                                               mesh.frame[0])
@@ -153,104 +162,34 @@ class Boundary:
         r, h = self.r_offset, self.ghost_spacing
         k_grid = 4 * max(1, int(np.ceil(2 * np.pi * r / h / 4)))  # angular grid, a multiple of 4
         step = 2 * np.pi / k_grid
-        cand = [_edge_ghosts(segments, r, h), _corner_ghosts(segments, bnd, r, step)]
+        cand = [kernels.edge_ghosts(segments, r, h)]
+        if len(segments):
+            d = segments[:, 1] - segments[:, 0]
+            centre, theta = kernels.corner_arcs(segments, bnd, np.arctan2(d[:, 1], d[:, 0]),
+                                                np.arctan2(-d[:, 1], -d[:, 0]),
+                                                len(mesh.points), step)
+            cand.append(centre + r * np.column_stack([np.cos(theta), np.sin(theta)]))
         if len(lonely):
             ang = np.arange(k_grid) * step
             ring = r * np.column_stack([np.cos(ang), np.sin(ang)])
             cand.append((lonely[:, None, :] + ring[None]).reshape(-1, 2))
         g = np.concatenate(cand)
         g = g[(g[:, 1] >= 0.0) & (g[:, 1] < self.height)]
-        g = g[~_too_close(g, segments, lonely, r)]
-        g = _clear_edges(g, segments)
+        if len(g) and len(segments):
+            mid, half = _mid_half(segments)
+            g = g[~kernels.too_close(g, segments, mid, half, lonely, r * (1.0 - 1e-9))]
+            # out of the diametral circles of the boundary edges (see kernels.clear_edges)
+            g, inside = kernels.clear_edges(g, segments, mid, half, 4)
+            g = g[~inside]
+        elif len(g):
+            g = g[~kernels.too_close(g, segments, np.empty((0, 2)), np.empty(0), lonely,
+                                     r * (1.0 - 1e-9))]
         # in an order set by the coordinates alone: the ghosts are inserted into the cells'
         # mesh in this order, so a kept mesh and a fresh one resolve cocircular ties alike;
         # and one that keeps consecutive ghosts close, so each insertion's walk is short
         g = g[np.lexsort((g[:, 0], g[:, 1], np.floor(g[:, 0] / 20.0)))]  # along y, in x bands
         front = g[:, 0] > self.x_min + self.wall_zone
         return Ghosts(g, front, segments, mesh)
-
-
-def _edge_ghosts(seg: np.ndarray, r: float, h: float) -> np.ndarray:
-    """Points at distance r outside each edge, ceil(L/h) of them at t = (k + 1/2)/m."""
-    if len(seg) == 0:
-        return np.empty((0, 2))
-    d = seg[:, 1] - seg[:, 0]
-    length = np.hypot(d[:, 0], d[:, 1])
-    m = np.maximum(1, np.ceil(length / h).astype(np.int64))
-    edge = np.repeat(np.arange(len(seg)), m)
-    first = np.repeat(np.cumsum(m) - m, m)
-    t = (np.arange(int(m.sum())) - first + 0.5) / m[edge]
-    normal = np.column_stack([d[:, 1], -d[:, 0]]) / length[:, None]  # right of p -> q: outside
-    return seg[edge, 0] + t[:, None] * d[edge] + r * normal[edge]
-
-
-def _corner_ghosts(seg: np.ndarray, vertex: np.ndarray, r: float, step: float) -> np.ndarray:
-    """Points on the offset arc around each convex corner, at angles k*step.
-
-    At a boundary vertex each outgoing edge pairs with the first incident boundary edge met
-    clockwise from it; the exterior wedge between them carries an arc where it exceeds a
-    half turn. ``vertex`` (E, 2) names the points each edge joins."""
-    if len(seg) == 0:
-        return np.empty((0, 2))
-    e = len(seg)
-    start, end = vertex[:, 0], vertex[:, 1]
-    d = seg[:, 1] - seg[:, 0]
-    th_out = np.arctan2(d[:, 1], d[:, 0])  # direction of each edge leaving its start
-    th_back = np.arctan2(-d[:, 1], -d[:, 0])  # direction from an edge's end back to its start
-    # incident directions at each vertex: outgoing (edge leaves) and incoming (pointing back)
-    v = np.concatenate([start, end])
-    ang = np.concatenate([th_out, th_back])
-    is_out = np.concatenate([np.ones(e, bool), np.zeros(e, bool)])
-    order = np.lexsort((ang, v))
-    v, ang, is_out = v[order], ang[order], is_out[order]
-    pos = np.arange(len(v))
-    group_start = np.searchsorted(v, v, side="left")
-    group_size = np.bincount(v)[v]
-    prev = group_start + (pos - group_start - 1) % group_size  # next clockwise = previous ccw
-    sel = is_out & ~is_out[prev]
-    th_o, th_i = ang[sel], ang[prev[sel]]
-    psi = np.mod(th_o - th_i, 2 * np.pi)  # clockwise wedge from outgoing to incoming
-    arc = psi - np.pi
-    ok = arc > 1e-12
-    if not ok.any():
-        return np.empty((0, 2))
-    lo = th_i[ok] + 0.5 * np.pi  # the arc runs counter-clockwise from lo over `arc`
-    arc = arc[ok]
-    # grid angles strictly inside (lo, lo + arc), with a margin so that an arc ending exactly on
-    # a grid angle leaves it out on both sides of a mirror, whatever the round-off
-    eps = 1e-9
-    first = np.floor((lo + eps) / step) + 1
-    count = np.maximum(0, np.ceil((lo + arc - eps) / step) - first).astype(np.int64)
-    centre = np.concatenate([seg[:, 0], seg[:, 1]])[order][sel][ok]
-    idx = np.repeat(np.arange(len(lo)), count)
-    k = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
-    theta = (first[idx] + k) * step
-    return centre[idx] + r * np.column_stack([np.cos(theta), np.sin(theta)])
-
-
-def _too_close(g: np.ndarray, seg: np.ndarray, lonely: np.ndarray, r: float) -> np.ndarray:
-    """Candidates closer than r (less round-off) to a boundary edge or a lone point."""
-    if len(g) == 0:
-        return np.zeros(0, dtype=bool)
-    mid, half = _mid_half(seg)
-    return kernels.too_close(g, seg.reshape(-1, 2, 2), mid, half,
-                             np.asarray(lonely, dtype=np.float64).reshape(-1, 2),
-                             r * (1.0 - 1e-9))
-
-
-def _clear_edges(ghosts: np.ndarray, segments: np.ndarray, rounds: int = 4) -> np.ndarray:
-    """Move every ghost out of the diametral circles of the boundary edges.
-
-    A ghost inside the circle on edge (p, q), i.e. with (g-p)·(g-q) < 0, could replace the
-    Delaunay edge p-q and cut two neighbouring boundary cells apart (this happens for edges
-    longer than 2 r_offset). Such a ghost is pushed radially out of that circle (the one it is
-    deepest in), so the cells stay in contact *and* stay closed; a ghost still inside some
-    circle after a few rounds is dropped."""
-    if len(ghosts) == 0 or len(segments) == 0:
-        return ghosts
-    mid, half = _mid_half(segments)
-    g, inside = kernels.clear_edges(ghosts, segments, mid, half, rounds)
-    return g[~inside]
 
 
 def _mid_half(seg: np.ndarray):

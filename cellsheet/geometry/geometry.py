@@ -105,13 +105,17 @@ class Geometry:
             tris = np.empty((m + 2 * len(gext), 3), dtype=np.int64)
             nbr = np.empty_like(tris)
             tris[:m], nbr[:m] = mesh.triangles, mesh.neighbours
-            made = kernels.insert_points(ext, tris, nbr, m, k)
+            changed = np.zeros(len(tris), dtype=bool)
+            made = kernels.insert_points(ext, tris, nbr, m, k, changed)
             self.inserted = made >= 0
         if made >= 0:
             tris, nbr = tris[:made], nbr[:made]
+            # the triangles the ghosts left alone keep their circumcentres (same corners,
+            # same numbers)
+            cc, _ = kernels.refresh_circumcentres(ext, tris, *mesh.circumcentres, changed)
         else:
             tris, nbr = delaunay_adjacency(ext, b.backend)
-        cc, _ = circumcenters(ext, tris)
+            cc, _ = circumcenters(ext, tris)
         return ext, owner, ghost_index, tris, nbr, cc, mesh.frame
 
     @cached_property

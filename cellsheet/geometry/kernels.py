@@ -25,45 +25,70 @@ def _before(pts, i, j):
 
 
 @njit(cache=True)
+def _circumcentre(pts, tris, t, cc, rad):
+    """Circumcentre and circumradius of triangle t into cc[t], rad[t], computed relative to
+    the corner opposite the longest edge: its two edge vectors are the short ones, so the
+    cross product keeps its digits even for slivers whose other corners nearly coincide.
+    Ties go to the corner that sorts first, so the result does not depend on how a triangle
+    is stored."""
+    best = 0
+    longest = -1.0
+    for k in range(3):  # edge opposite corner k joins corners k+1 and k+2
+        b = tris[t, (k + 1) % 3]
+        c = tris[t, (k + 2) % 3]
+        dx = pts[c, 0] - pts[b, 0]
+        dy = pts[c, 1] - pts[b, 1]
+        ln = dx * dx + dy * dy
+        if ln > longest or (ln == longest and _before(pts, tris[t, k], tris[t, best])):
+            longest = ln
+            best = k
+    a = tris[t, best]
+    b = tris[t, (best + 1) % 3]
+    c = tris[t, (best + 2) % 3]
+    abx = pts[b, 0] - pts[a, 0]
+    aby = pts[b, 1] - pts[a, 1]
+    acx = pts[c, 0] - pts[a, 0]
+    acy = pts[c, 1] - pts[a, 1]
+    d = 2.0 * (abx * acy - aby * acx)
+    ab2 = abx * abx + aby * aby
+    ac2 = acx * acx + acy * acy
+    if d == 0.0:
+        ux = np.inf
+        uy = np.inf
+    else:
+        ux = (acy * ab2 - aby * ac2) / d
+        uy = (abx * ac2 - acx * ab2) / d
+    cc[t, 0] = pts[a, 0] + ux
+    cc[t, 1] = pts[a, 1] + uy
+    rad[t] = np.sqrt(ux * ux + uy * uy)
+
+
+@njit(cache=True)
 def circumcentres(pts, tris):
-    """Circumcentres (M, 2) and circumradii (M,), each computed relative to the corner
-    opposite the longest edge: its two edge vectors are the short ones, so the cross product
-    keeps its digits even for slivers whose other corners nearly coincide. Ties go to the
-    corner that sorts first, so the result does not depend on how a triangle is stored."""
+    """Circumcentres (M, 2) and circumradii (M,) (see ``_circumcentre``)."""
     m = tris.shape[0]
     cc = np.empty((m, 2))
     rad = np.empty(m)
     for t in range(m):
-        best = 0
-        longest = -1.0
-        for k in range(3):  # edge opposite corner k joins corners k+1 and k+2
-            b = tris[t, (k + 1) % 3]
-            c = tris[t, (k + 2) % 3]
-            dx = pts[c, 0] - pts[b, 0]
-            dy = pts[c, 1] - pts[b, 1]
-            ln = dx * dx + dy * dy
-            if ln > longest or (ln == longest and _before(pts, tris[t, k], tris[t, best])):
-                longest = ln
-                best = k
-        a = tris[t, best]
-        b = tris[t, (best + 1) % 3]
-        c = tris[t, (best + 2) % 3]
-        abx = pts[b, 0] - pts[a, 0]
-        aby = pts[b, 1] - pts[a, 1]
-        acx = pts[c, 0] - pts[a, 0]
-        acy = pts[c, 1] - pts[a, 1]
-        d = 2.0 * (abx * acy - aby * acx)
-        ab2 = abx * abx + aby * aby
-        ac2 = acx * acx + acy * acy
-        if d == 0.0:
-            ux = np.inf
-            uy = np.inf
+        _circumcentre(pts, tris, t, cc, rad)
+    return cc, rad
+
+
+@njit(cache=True)
+def refresh_circumcentres(pts, tris, cc_old, rad_old, changed):
+    """Circumcentres and radii after insertions: the old ones where a triangle kept its slot
+    and its corners (``changed[t]`` False, t below the old count), computed for the rest."""
+    m = tris.shape[0]
+    m_old = cc_old.shape[0]
+    cc = np.empty((m, 2))
+    rad = np.empty(m)
+    for t in range(m):
+        if t < m_old and not changed[t]:
+            cc[t, 0] = cc_old[t, 0]
+            cc[t, 1] = cc_old[t, 1]
+            rad[t] = rad_old[t]
         else:
-            ux = (acy * ab2 - aby * ac2) / d
-            uy = (abx * ac2 - acx * ab2) / d
-        cc[t, 0] = pts[a, 0] + ux
-        cc[t, 1] = pts[a, 1] + uy
-        rad[t] = np.sqrt(ux * ux + uy * uy)
+            _circumcentre(pts, tris, t, cc, rad)
     return cc, rad
 
 
@@ -237,7 +262,7 @@ def _incircle(pts, a, b, c, px, py):
 
 
 @njit(cache=True)
-def insert_points(pts, tris, nbr, m, first):
+def insert_points(pts, tris, nbr, m, first, changed):
     """Bowyer-Watson insertion of points ``first:`` into the Delaunay triangulation held in
     the first ``m`` rows of ``tris``/``nbr`` (arrays with room for two more triangles per
     point). The triangulation must cover every point to insert (a far frame encloses it).
@@ -245,7 +270,8 @@ def insert_points(pts, tris, nbr, m, first):
     Each point is located by a visibility walk from the last triangle made, the triangles
     whose circumcircle contains it are removed (a star-shaped cavity), and the cavity is
     refilled by the fan from the point. Returns the new triangle count, or -1 when round-off
-    made a step inconsistent (the caller then triangulates from scratch)."""
+    made a step inconsistent (the caller then triangulates from scratch). ``changed`` (bool,
+    one per row of ``tris``) is set for every triangle rewritten or made."""
     k_pts = pts.shape[0]
     stamp = np.full(tris.shape[0], -1, dtype=np.int64)
     vslot = np.full(k_pts, -1, dtype=np.int64)
@@ -292,6 +318,7 @@ def insert_points(pts, tris, nbr, m, first):
             ns -= 1
             c = stack[ns]
             cav[nc] = c
+            changed[c] = True
             nc += 1
             for e in range(3):
                 o = nbr[c, e]
@@ -320,6 +347,7 @@ def insert_points(pts, tris, nbr, m, first):
         m += 2
         for i in range(nb):
             s = slots[i]
+            changed[s] = True
             a = ba[i]
             b = bb[i]
             o = bo[i]
@@ -618,6 +646,114 @@ def _near(px, py, x0, y0, size, nx, ny, start, items, out):
 
 
 @njit(cache=True)
+def edge_ghosts(seg, r, h):
+    """Points at distance r right of (outside) each edge p -> q, m = max(1, ceil(L/h)) of
+    them at p + (k + 1/2)/m (q - p), k = 0 .. m-1 (``boundary.Boundary.ghosts``)."""
+    e = seg.shape[0]
+    count = np.empty(e, dtype=np.int64)
+    total = 0
+    for k in range(e):
+        ln = np.hypot(seg[k, 1, 0] - seg[k, 0, 0], seg[k, 1, 1] - seg[k, 0, 1])
+        c = max(1, np.int64(np.ceil(ln / h)))
+        count[k] = c
+        total += c
+    out = np.empty((total, 2))
+    j = 0
+    for k in range(e):
+        dx = seg[k, 1, 0] - seg[k, 0, 0]
+        dy = seg[k, 1, 1] - seg[k, 0, 1]
+        ln = np.hypot(dx, dy)
+        nx = dy / ln  # the unit normal to the right
+        ny = -dx / ln
+        c = count[k]
+        for i in range(c):
+            t = (i + 0.5) / c
+            out[j, 0] = seg[k, 0, 0] + t * dx + r * nx
+            out[j, 1] = seg[k, 0, 1] + t * dy + r * ny
+            j += 1
+    return out
+
+
+@njit(cache=True)
+def _mod(a, b):
+    """numpy's float remainder (the sign of b; exact, from fmod)."""
+    m = np.fmod(a, b)
+    if m != 0.0:
+        if (b < 0.0) != (m < 0.0):
+            m += b
+    else:
+        m = 0.0 if b > 0.0 else -0.0
+    return m
+
+
+@njit(cache=True)
+def corner_arcs(seg, vertex, th_out, th_back, k_points, step):
+    """Centres and angles of the ghosts on the offset arcs around convex corners.
+
+    At a boundary vertex each outgoing edge pairs with the first incident boundary edge met
+    clockwise from it; the exterior wedge between them carries an arc where it exceeds a
+    half turn, and the ghosts sit at the grid angles k*step strictly inside it. ``vertex``
+    (E, 2) names the points each edge joins (rows below ``k_points``); ``th_out`` and
+    ``th_back`` are the directions of each edge leaving its start and pointing back from its
+    end (numpy's arctan2, computed by the caller). Returns (centres (C, 2), angles (C,)); the
+    ghost is centre + r (cos, sin)(angle)."""
+    e = seg.shape[0]
+    # the incident directions grouped by vertex, each group by angle (a stable sort, as
+    # numpy's lexsort by vertex then angle)
+    count = np.zeros(k_points + 1, dtype=np.int64)
+    for i in range(e):
+        count[vertex[i, 0] + 1] += 1
+        count[vertex[i, 1] + 1] += 1
+    for v in range(k_points):
+        count[v + 1] += count[v]
+    fill = count[:-1].copy()
+    item = np.empty(2 * e, dtype=np.int64)  # i < e: edge i leaving; i >= e: edge i-e arriving
+    ang = np.empty(2 * e)
+    for i in range(2 * e):
+        v = vertex[i, 0] if i < e else vertex[i - e, 1]
+        a = th_out[i] if i < e else th_back[i - e]
+        j = fill[v]
+        fill[v] += 1
+        while j > count[v] and ang[j - 1] > a:  # insertion within the group
+            item[j] = item[j - 1]
+            ang[j] = ang[j - 1]
+            j -= 1
+        item[j] = i
+        ang[j] = a
+    first_grid = np.empty(2 * e)
+    ngrid = np.zeros(2 * e, dtype=np.int64)
+    eps = 1e-9  # an arc ending exactly on a grid angle leaves it out on both sides of a mirror
+    total = 0
+    for v in range(k_points):
+        lo_g = count[v]
+        hi_g = count[v + 1]
+        for j in range(lo_g, hi_g):
+            prev = hi_g - 1 if j == lo_g else j - 1  # next clockwise = previous counter-clockwise
+            if item[j] >= e or item[prev] < e:  # an outgoing edge after an incoming one
+                continue
+            arc = _mod(ang[j] - ang[prev], 2 * np.pi) - np.pi
+            if not arc > 1e-12:
+                continue
+            lo = ang[prev] + 0.5 * np.pi  # the arc runs counter-clockwise from lo over arc
+            f = np.floor((lo + eps) / step) + 1
+            c = max(0, np.int64(np.ceil((lo + arc - eps) / step) - f))
+            first_grid[j] = f
+            ngrid[j] = c
+            total += c
+    centre = np.empty((total, 2))
+    theta = np.empty(total)
+    q = 0
+    for j in range(2 * e):
+        for k in range(ngrid[j]):
+            i = item[j]
+            centre[q, 0] = seg[i, 0, 0]
+            centre[q, 1] = seg[i, 0, 1]
+            theta[q] = (first_grid[j] + k) * step
+            q += 1
+    return centre, theta
+
+
+@njit(cache=True)
 def too_close(g, seg, mid, half, lonely, tol):
     """Candidates within ``tol`` of a lone point (distance <= tol) or closer than ``tol`` to a
     boundary edge (the segment distance, clamped to its ends)."""
@@ -653,10 +789,14 @@ def too_close(g, seg, mid, half, lonely, tol):
 
 @njit(cache=True)
 def clear_edges(ghosts, seg, mid, half, rounds):
-    """Push ghosts out of the diametral circles of the boundary edges (see
-    ``boundary._clear_edges``): each round moves every ghost inside some circle radially out
-    of the one it is deepest in, all from the same positions; ghosts still inside after the
-    last round are flagged. Returns (positions, inside)."""
+    """Push ghosts out of the diametral circles of the boundary edges.
+
+    A ghost inside the circle on edge (p, q), i.e. with (g-p)·(g-q) < 0, could replace the
+    Delaunay edge p-q and cut two neighbouring boundary cells apart (this happens for edges
+    longer than 2 r_offset). Each round moves every ghost inside some circle radially out of
+    the one it is deepest in, all from the same positions, so the cells stay in contact and
+    stay closed; ghosts still inside after the last round are flagged (the caller drops
+    them). Returns (positions, inside)."""
     g = ghosts.copy()
     k = g.shape[0]
     inside = np.zeros(k, dtype=np.bool_)

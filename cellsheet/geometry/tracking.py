@@ -154,7 +154,8 @@ class MeshTracker:
             t2 = np.empty((m + 2 * len(new), 3), dtype=np.int64)
             n2 = np.empty_like(t2)
             t2[:m], n2[:m] = tris, nbr
-            made = kernels.insert_points(pts_all, t2, n2, m, len(pts))
+            made = kernels.insert_points(pts_all, t2, n2, m, len(pts),
+                                         np.zeros(len(t2), dtype=bool))
             if made < 0:
                 return False
             # move the frame rows to the end again: relabel the new points before it
