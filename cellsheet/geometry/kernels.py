@@ -525,6 +525,94 @@ def repair(pts, tris, nbr, m, max_flips):
     return flips
 
 
+# -- the kept mesh (tracking.py) ----------------------------------------------------------------
+@njit(cache=True)
+def follow_copies(positions, last_y, src, wind, h, margin, inner_lo, inner_hi):
+    """Move the tracked copies to the new positions and list the copies the strip lacks.
+
+    A cell whose y jumped by more than half the strip height wrapped, and each of its copies
+    absorbs the jump in its winding (a copy of winding w sits at y + w h). The strip needs
+    every cell (winding 0) and, for cells within ``margin`` of the seam, the image across it
+    (+1 below, -1 above); they are listed in that order, cells ascending. Returns (windings,
+    moved copies (K, 2), missing cells, their windings, stale copies (kept but no longer
+    needed), the largest |winding|, a copy left the box [inner_lo, inner_hi])."""
+    n = positions.shape[0]
+    n_old = last_y.shape[0]
+    k = src.shape[0]
+    delta = np.zeros(n_old, dtype=np.int64)
+    for c in range(n_old):
+        jump = positions[c, 1] - last_y[c]
+        if abs(jump) > 0.5 * h:
+            delta[c] = -1 if jump > 0.0 else 1
+    new_wind = np.empty(k, dtype=np.int64)
+    moved = np.empty((k, 2))
+    outside = False
+    widest = 0
+    present = np.zeros((n, 3), dtype=np.bool_)  # which of windings -1, 0, 1 each cell has
+    for c in range(k):
+        s = src[c]
+        w = wind[c] + (delta[s] if s < n_old else 0)
+        new_wind[c] = w
+        x = positions[s, 0]
+        y = positions[s, 1] + w * h
+        moved[c, 0] = x
+        moved[c, 1] = y
+        if x < inner_lo[0] or y < inner_lo[1] or x > inner_hi[0] or y > inner_hi[1]:
+            outside = True
+        widest = max(widest, abs(w))
+        if abs(w) <= 1:
+            present[s, w + 1] = True
+    missing = 0
+    needed = n
+    for c in range(n):
+        y = positions[c, 1]
+        missing += not present[c, 1]
+        if y < margin:
+            needed += 1
+            missing += not present[c, 2]
+        if y >= h - margin:
+            needed += 1
+            missing += not present[c, 0]
+    add_src = np.empty(missing, dtype=np.int64)
+    add_wind = np.empty(missing, dtype=np.int64)
+    j = 0
+    for w in (0, 1, -1):
+        for c in range(n):
+            y = positions[c, 1]
+            if (w == 0 or (w == 1 and y < margin) or (w == -1 and y >= h - margin)) \
+                    and not present[c, w + 1]:
+                add_src[j] = c
+                add_wind[j] = w
+                j += 1
+    stale = k - (needed - missing)
+    return new_wind, moved, add_src, add_wind, stale, widest, outside
+
+
+@njit(cache=True)
+def output_order(src, wind, n, total):
+    """The output row of each tracked point: the copy of each cell inside the strip first,
+    in row order, then the other images in tracked order, then the fixed points (rows k:
+    ``total``). Returns (order: tracked point of each output row, label: output row of each
+    tracked point, how many copies have winding 0)."""
+    k = src.shape[0]
+    order = np.empty(total, dtype=np.int64)
+    j = n
+    originals = 0
+    for c in range(k):
+        if wind[c] == 0:
+            order[src[c]] = c
+            originals += 1
+        else:
+            order[j] = c
+            j += 1
+    for c in range(k, total):
+        order[c] = c
+    label = np.empty(total, dtype=np.int64)
+    for r in range(total):
+        label[order[r]] = r
+    return order, label, originals
+
+
 @njit(cache=True)
 def sort_triangles(tris, nbr, rank):
     """The triangles reordered by the smallest ``rank`` of their corners (a counting sort,

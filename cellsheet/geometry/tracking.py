@@ -44,34 +44,16 @@ class MeshTracker:
         n = len(positions)
         if not self._update(positions, ids) or np.count_nonzero(self._wind == 0) != n:
             self._rebuild(positions, ids)
-        order, label = self._order()
+        k = len(self._src)
+        order, label, _ = kernels.output_order(self._src, self._wind, n, len(self._pts))
         if self._unsorted > self.RESORT_FRACTION * len(self._tris):
             # keep the triangles in the order the per-cell pass reads them
             self._tris, self._nbr = kernels.sort_triangles(self._tris, self._nbr, label)
             self._unsorted = 0
-        k = len(self._src)
-        f = len(self._pts) - k
-        pts = self._pts[order]
-        tris = label[self._tris]
-        source = np.concatenate([self._src[order[:k]], np.full(f, -1)])
-        return CellMesh(pts, source, tris, self._nbr.copy(), (k, k + f))
-
-    def _order(self):
-        """Output order of the tracked points (the copy of each cell inside the strip first,
-        in row order, then the other images, then the frame) and each point's output row."""
-        n = np.count_nonzero(self._wind == 0)
-        k = len(self._src)
-        original = np.flatnonzero(self._wind == 0)
-        is_orig = np.zeros(k, dtype=bool)
-        is_orig[original] = True
         f = len(self._pts) - k  # anchors and frame
-        order = np.empty(k + f, dtype=np.int64)
-        order[self._src[original]] = original
-        order[n:k] = np.flatnonzero(~is_orig)
-        order[k:] = np.arange(k, k + f)
-        label = np.empty(k + f, dtype=np.int64)
-        label[order] = np.arange(k + f)
-        return order, label
+        source = np.concatenate([self._src[order[:k]], np.full(f, -1)])
+        return CellMesh(self._pts[order], source, label[self._tris], self._nbr.copy(),
+                        (k, k + f))
 
     def _required(self, positions: np.ndarray):
         """(cell, winding) of every copy the strip needs: each cell, and its image across the
@@ -116,27 +98,12 @@ class MeshTracker:
         if n < n_old or not np.array_equal(ids[:n_old], self._ids) or len(self._tris) == 0:
             return False
         b = self.boundary
-        h = b.height
-        # follow wraps: a copy keeps moving continuously, its winding absorbs the jump
-        jump = positions[:n_old, 1] - self._last_y
-        wrapped = np.flatnonzero(np.abs(jump) > 0.5 * h)
-        if len(wrapped):
-            delta = np.zeros(n_old, np.int64)
-            delta[wrapped] = -np.round(jump[wrapped] / h).astype(np.int64)
-            self._wind = self._wind + delta[self._src]
         k = len(self._src)
-        moved = self._copies(positions, self._src, self._wind)
-        if len(moved) and ((moved < self._inner[0]).any() or (moved > self._inner[1]).any()):
+        (self._wind, moved, add_src, add_wind, stale, widest,
+         outside) = kernels.follow_copies(positions, self._last_y, self._src, self._wind,
+                                          b.height, b.margin, *self._inner)
+        if outside or widest > 6:  # near the anchors; a copy that went round and round
             return False
-        # copies the strip needs and the mesh lacks: daughters, cells that neared the seam
-        need_src, need_wind = self._required(positions)
-        if np.abs(self._wind).max(initial=0) > 6:  # a copy that went round and round
-            return False
-        present = np.zeros((n, 3), dtype=bool)  # which of windings -1, 0, 1 each cell has
-        near = np.abs(self._wind) <= 1
-        present[self._src[near], self._wind[near] + 1] = True
-        missing = np.flatnonzero(~present[need_src, need_wind + 1])
-        stale = k - (len(need_src) - len(missing))
         if stale > self.STALE_FRACTION * max(n, 1):
             return False
         pts = np.concatenate([moved, self._pts[k:]])  # the frame stays put
@@ -145,9 +112,7 @@ class MeshTracker:
         flips = kernels.repair(pts, tris, nbr, m, 50 * m + 100)
         if flips < 0:
             return False
-        if len(missing):
-            add_src = need_src[missing]
-            add_wind = need_wind[missing]
+        if len(add_src):
             new = self._copies(positions, add_src, add_wind)
             # new points go after the frame, so the frame keeps its rows until relabelled
             pts_all = np.concatenate([pts, new])
