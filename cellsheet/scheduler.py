@@ -15,6 +15,7 @@ from .errors import InitialConditionError, Interrupted, NumericalInstabilityErro
 from .geometry import PRODUCTS, Geometry
 from .geometry.tracking import MeshTracker
 from .geometry import kernels
+from .guard import check_step
 from .hooks.manager import (available_rules, check_contracts, check_pending, make_manager,
                             providers, register, rule_version)
 from .initial import hexagonal_sheet, read_positions
@@ -321,33 +322,16 @@ class Simulation:
     def _guard(self, before: np.ndarray, geo: Geometry, dt: float) -> None:
         """Fail clearly (step, cell, cause) on non-finite state or a jump larger than a
         fraction of the smallest cell's radius."""
-        t = self.tissue
-        for col in ("position", "velocity", "motility"):
-            bad = ~np.isfinite(t[col]).all(axis=1)
-            if bad.any():
-                k = int(np.flatnonzero(bad)[0])
-                raise NumericalInstabilityError(f"{col} became non-finite",
-                                                step=self.step_index + 1, cell=int(t.ids[k]))
-        d = t.position - before
-        d[:, 1] -= self.boundary.height * np.round(d[:, 1] / self.boundary.height)
-        jump = np.hypot(d[:, 0], d[:, 1])
-        if len(jump) and "areas" in geo.__dict__:
+        local = None
+        if len(self.tissue) and "areas" in geo.__dict__:
             # each cell against the smallest cell it touches: a jump that is large for the
             # cells around it, not for the smallest cell anywhere in the sheet
             local = np.maximum(geo.areas, 0.0)
             if "neighbours" in geo.__dict__:
                 nb = geo.neighbours
                 local = kernels.smallest_around(local, nb.i, nb.j)
-            limit = self.scene.run.max_step_fraction * np.sqrt(local / np.pi)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                ratio = np.where(limit > 0, jump / limit, np.where(jump > 0, np.inf, 0.0))
-            k = int(np.argmax(ratio))
-            if ratio[k] > 1.0:
-                raise NumericalInstabilityError(
-                    f"moved {jump[k]:.3g} µm in a step of {dt:.3g} hr, more than {limit[k]:.3g} µm "
-                    f"(run.max_step_fraction x the radius of the smallest cell it touches); "
-                    f"reduce run.dt or set run.adaptive = true", step=self.step_index + 1,
-                    cell=int(t.ids[k]))
+        check_step(self.tissue, before, self.boundary.height, local,
+                   self.scene.run.max_step_fraction, self.step_index + 1, dt)
 
     def _divide(self) -> None:
         """Gates (cheap ones first, stopping when none pass), placement, bookkeeping."""

@@ -1,0 +1,63 @@
+"""The step guard: after every step, stop clearly on a non-finite state or on a cell that
+jumped further than a fraction of the radius of the smallest cell it touches.
+
+One compiled pass over the cells (a handful of numpy reductions over (N, 2) arrays cost more
+than the check itself on a sheet of a few thousand cells)."""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .errors import NumericalInstabilityError
+
+_COLUMNS = ("position", "velocity", "motility")
+
+
+@njit(cache=True)
+def _scan(position, velocity, motility, before, height, local_area, fraction):
+    """(first non-finite column or -1, its cell) and (cell with the largest jump/limit or -1,
+    its jump, its limit), limit = fraction · √(local_area/π); cells with a zero limit count
+    as infinitely far over it when they moved at all."""
+    n = position.shape[0]
+    for c, col in enumerate((position, velocity, motility)):
+        for i in range(n):
+            if not (np.isfinite(col[i, 0]) and np.isfinite(col[i, 1])):
+                return c, i, -1, 0.0, 0.0
+    worst = -1
+    worst_ratio = 1.0
+    worst_jump = 0.0
+    worst_limit = 0.0
+    if local_area.shape[0] == 0:
+        return -1, -1, -1, 0.0, 0.0
+    for i in range(n):
+        dx = position[i, 0] - before[i, 0]
+        dy = position[i, 1] - before[i, 1]
+        dy -= height * np.round(dy / height)  # the minimum image across the seam
+        jump = np.hypot(dx, dy)
+        limit = fraction * np.sqrt(local_area[i] / np.pi)
+        if limit > 0.0:
+            ratio = jump / limit
+        else:
+            ratio = np.inf if jump > 0.0 else 0.0
+        if ratio > worst_ratio:
+            worst, worst_ratio, worst_jump, worst_limit = i, ratio, jump, limit
+    return -1, -1, worst, worst_jump, worst_limit
+
+
+def check_step(tissue, before: np.ndarray, height: float, local_area, fraction: float,
+               step: int, dt: float) -> None:
+    """Raise ``NumericalInstabilityError`` (step, cell, cause) if the step just taken is bad.
+    ``local_area`` (N,) is each cell's reference area, or None to check finiteness only."""
+    local = np.empty(0) if local_area is None else np.ascontiguousarray(local_area, np.float64)
+    col, cell, worst, jump, limit = _scan(
+        np.ascontiguousarray(tissue.position), np.ascontiguousarray(tissue.velocity),
+        np.ascontiguousarray(tissue.motility), before, float(height), local, float(fraction))
+    if col >= 0:
+        raise NumericalInstabilityError(f"{_COLUMNS[col]} became non-finite", step=step,
+                                        cell=int(tissue.ids[cell]))
+    if worst >= 0:
+        raise NumericalInstabilityError(
+            f"moved {jump:.3g} µm in a step of {dt:.3g} hr, more than {limit:.3g} µm "
+            f"(run.max_step_fraction x the radius of the smallest cell it touches); "
+            f"reduce run.dt or set run.adaptive = true", step=step, cell=int(tissue.ids[worst]))
