@@ -122,7 +122,7 @@ class Geometry:
     def _cells(self):
         """One compiled pass over the triangles: per-cell sums and the directed edges."""
         ext, _, _, tris, nbr, cc, frame = self._mesh
-        (area, mom, far, far_t, src, dst, length, open_cell,
+        (area, mom, far, far_pt, src, dst, length, open_cell,
          lost) = kernels.voronoi_cells(ext, tris, nbr, cc, self.n, frame[0], frame[1])
         if lost >= 0:
             self._lost(lost)
@@ -131,7 +131,7 @@ class Geometry:
                 "cell is on the hull of the tessellation (its Voronoi region is open): the "
                 "ghosts do not enclose it; check boundary.r_offset and ghost_spacing",
                 step=self.step, cell=int(self.ids[open_cell]))
-        return area, mom, far, far_t, (src, dst, length)
+        return area, mom, far, far_pt, (src, dst, length)
 
     def _lost(self, k: int) -> None:
         """A cell in no Delaunay triangle has no Voronoi region: it coincides with another
@@ -191,12 +191,8 @@ class Geometry:
     def vertices(self) -> "FurthestVertex":
         """Furthest Voronoi vertex of each cell (the division axis)."""
         self._mark("vertices")
-        _, _, _, _, _, cc, _ = self._mesh
-        _, _, far, far_t, _ = self._cells
-        point = np.full((self.n, 2), np.nan)
-        ok = far_t >= 0
-        point[ok] = cc[far_t[ok]]
-        return FurthestVertex(point=point, distance=np.where(ok, far, 0.0))
+        _, _, far, far_pt, _ = self._cells
+        return FurthestVertex(point=far_pt, distance=far)
 
     @cached_property
     def front_ghosts(self) -> np.ndarray:

@@ -97,8 +97,9 @@ def voronoi_cells(pts, tris, nbr, cc, n, frame0, frame1):
     """Per-cell products for the first ``n`` points (rows frame0:frame1 are a far frame: a
     cell that reaches it is open, like one on the hull).
 
-    Returns (areas (n,), moments (n, 2) about the particle, furthest vertex distance (n,) and
-    triangle (n,), edge arrays grouped by source cell: src, dst, length,
+    Returns (areas (n,), moments (n, 2) about the particle, furthest vertex distance (n,, 0
+    for a cell in no triangle) and the vertex (n, 2), edge arrays grouped by source cell:
+    src, dst, length,
     the first cell with an open star (-1 if none), the first cell in no triangle (-1)).
 
     Each corner (t, k) of a cell p adds the two sub-triangles (p, mid(p,q), c_t) and
@@ -200,7 +201,15 @@ def voronoi_cells(pts, tris, nbr, cc, n, frame0, frame1):
                 dx = cc[t, 0] - cc[other, 0]
                 dy = cc[t, 1] - cc[other, 1]
                 length[j] = np.sqrt(dx * dx + dy * dy)
-    return area, mom, far, far_t, src, dst, length, open_cell, lost
+    far_pt = np.full((n, 2), np.nan)  # the furthest vertex itself (NaN for a lost cell)
+    for p in range(n):
+        t = far_t[p]
+        if t >= 0:
+            far_pt[p, 0] = cc[t, 0]
+            far_pt[p, 1] = cc[t, 1]
+        else:
+            far[p] = 0.0
+    return area, mom, far, far_pt, src, dst, length, open_cell, lost
 
 
 @njit(cache=True)
@@ -589,28 +598,38 @@ def follow_copies(positions, last_y, src, wind, h, margin, inner_lo, inner_hi):
 
 
 @njit(cache=True)
-def output_order(src, wind, n, total):
-    """The output row of each tracked point: the copy of each cell inside the strip first,
-    in row order, then the other images in tracked order, then the fixed points (rows k:
-    ``total``). Returns (order: tracked point of each output row, label: output row of each
-    tracked point, how many copies have winding 0)."""
+def output_order(src, wind, n, pts, tris):
+    """The tracked mesh in output order: the copy of each cell inside the strip first, in
+    row order, then the other images in tracked order, then the fixed points (rows from
+    ``len(src)``). Returns (label: output row of each tracked point, the points, their
+    cells (-1 for fixed points) and the triangles, all in output rows)."""
     k = src.shape[0]
+    total = pts.shape[0]
     order = np.empty(total, dtype=np.int64)
     j = n
-    originals = 0
     for c in range(k):
         if wind[c] == 0:
             order[src[c]] = c
-            originals += 1
         else:
             order[j] = c
             j += 1
     for c in range(k, total):
         order[c] = c
     label = np.empty(total, dtype=np.int64)
+    out_pts = np.empty((total, 2))
+    source = np.full(total, -1, dtype=np.int64)
     for r in range(total):
-        label[order[r]] = r
-    return order, label, originals
+        c = order[r]
+        label[c] = r
+        out_pts[r, 0] = pts[c, 0]
+        out_pts[r, 1] = pts[c, 1]
+        if c < k:
+            source[r] = src[c]
+    out_tris = np.empty_like(tris)
+    for t in range(tris.shape[0]):
+        for i in range(3):
+            out_tris[t, i] = label[tris[t, i]]
+    return label, out_pts, source, out_tris
 
 
 @njit(cache=True)

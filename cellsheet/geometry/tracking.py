@@ -45,15 +45,15 @@ class MeshTracker:
         if not self._update(positions, ids) or np.count_nonzero(self._wind == 0) != n:
             self._rebuild(positions, ids)
         k = len(self._src)
-        order, label, _ = kernels.output_order(self._src, self._wind, n, len(self._pts))
         if self._unsorted > self.RESORT_FRACTION * len(self._tris):
-            # keep the triangles in the order the per-cell pass reads them
+            # keep the triangles in the order the per-cell pass reads them: by their first
+            # corner in output rows
+            label = kernels.output_order(self._src, self._wind, n, self._pts, self._tris)[0]
             self._tris, self._nbr = kernels.sort_triangles(self._tris, self._nbr, label)
             self._unsorted = 0
-        f = len(self._pts) - k  # anchors and frame
-        source = np.concatenate([self._src[order[:k]], np.full(f, -1)])
-        return CellMesh(self._pts[order], source, label[self._tris], self._nbr.copy(),
-                        (k, k + f))
+        _, pts, source, tris = kernels.output_order(self._src, self._wind, n, self._pts,
+                                                    self._tris)
+        return CellMesh(pts, source, tris, self._nbr.copy(), (k, len(pts)))
 
     def _required(self, positions: np.ndarray):
         """(cell, winding) of every copy the strip needs: each cell, and its image across the
