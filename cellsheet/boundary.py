@@ -162,40 +162,24 @@ class Boundary:
         r, h = self.r_offset, self.ghost_spacing
         k_grid = 4 * max(1, int(np.ceil(2 * np.pi * r / h / 4)))  # angular grid, a multiple of 4
         step = 2 * np.pi / k_grid
-        cand = [kernels.edge_ghosts(segments, r, h)]
-        if len(segments):
-            d = segments[:, 1] - segments[:, 0]
-            centre, theta = kernels.corner_arcs(segments, bnd, np.arctan2(d[:, 1], d[:, 0]),
-                                                np.arctan2(-d[:, 1], -d[:, 0]),
-                                                len(mesh.points), step)
-            cand.append(centre + r * np.column_stack([np.cos(theta), np.sin(theta)]))
+        # the trigonometry is numpy's (its rounding is part of the ghosts' positions)
+        d = segments[:, 1] - segments[:, 0]
+        centre, theta = kernels.corner_arcs(segments, bnd, np.arctan2(d[:, 1], d[:, 0]),
+                                            np.arctan2(-d[:, 1], -d[:, 0]), len(mesh.points),
+                                            step)
+        ring = np.empty((0, 2))
         if len(lonely):
             ang = np.arange(k_grid) * step
             ring = r * np.column_stack([np.cos(ang), np.sin(ang)])
-            cand.append((lonely[:, None, :] + ring[None]).reshape(-1, 2))
-        g = np.concatenate(cand)
-        g = g[(g[:, 1] >= 0.0) & (g[:, 1] < self.height)]
-        if len(g) and len(segments):
-            mid, half = _mid_half(segments)
-            g = g[~kernels.too_close(g, segments, mid, half, lonely, r * (1.0 - 1e-9))]
-            # out of the diametral circles of the boundary edges (see kernels.clear_edges)
-            g, inside = kernels.clear_edges(g, segments, mid, half, 4)
-            g = g[~inside]
-        elif len(g):
-            g = g[~kernels.too_close(g, segments, np.empty((0, 2)), np.empty(0), lonely,
-                                     r * (1.0 - 1e-9))]
+        g = kernels.keep_ghosts(kernels.edge_ghosts(segments, r, h), centre, np.cos(theta),
+                                np.sin(theta), lonely, ring, r, float(self.height), segments,
+                                r * (1.0 - 1e-9), 4)
         # in an order set by the coordinates alone: the ghosts are inserted into the cells'
         # mesh in this order, so a kept mesh and a fresh one resolve cocircular ties alike;
         # and one that keeps consecutive ghosts close, so each insertion's walk is short
         g = g[np.lexsort((g[:, 0], g[:, 1], np.floor(g[:, 0] / 20.0)))]  # along y, in x bands
         front = g[:, 0] > self.x_min + self.wall_zone
         return Ghosts(g, front, segments, mesh)
-
-
-def _mid_half(seg: np.ndarray):
-    """Midpoints and half-lengths of segments (E, 2, 2)."""
-    seg = seg.reshape(-1, 2, 2)
-    return 0.5 * (seg[:, 0] + seg[:, 1]), 0.5 * np.hypot(*(seg[:, 1] - seg[:, 0]).T)
 
 
 def _tissue_faces(segments: np.ndarray) -> list:

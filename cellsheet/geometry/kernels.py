@@ -952,6 +952,59 @@ def clear_edges(ghosts, seg, mid, half, rounds):
     return g, inside
 
 
+@njit(cache=True)
+def keep_ghosts(edge, centre, cos_t, sin_t, lonely, ring, r, height, seg, tol, rounds):
+    """The ghost candidates (edge ghosts, then corner ghosts centre + r (cos, sin), then the
+    ring around each lone point) inside the strip [0, height), less those within ``tol`` of
+    the boundary, pushed out of the diametral circles of the boundary edges."""
+    total = edge.shape[0] + centre.shape[0] + lonely.shape[0] * ring.shape[0]
+    cand = np.empty((total, 2))
+    c = 0
+    for i in range(edge.shape[0]):
+        cand[c, 0] = edge[i, 0]
+        cand[c, 1] = edge[i, 1]
+        c += 1
+    for i in range(centre.shape[0]):
+        cand[c, 0] = centre[i, 0] + r * cos_t[i]
+        cand[c, 1] = centre[i, 1] + r * sin_t[i]
+        c += 1
+    for i in range(lonely.shape[0]):
+        for k in range(ring.shape[0]):
+            cand[c, 0] = lonely[i, 0] + ring[k, 0]
+            cand[c, 1] = lonely[i, 1] + ring[k, 1]
+            c += 1
+    inside_strip = 0
+    for i in range(total):
+        if cand[i, 1] >= 0.0 and cand[i, 1] < height:
+            cand[inside_strip, 0] = cand[i, 0]
+            cand[inside_strip, 1] = cand[i, 1]
+            inside_strip += 1
+    g = cand[:inside_strip]
+    e = seg.shape[0]
+    mid = np.empty((e, 2))
+    half = np.empty(e)
+    for k in range(e):
+        mid[k, 0] = 0.5 * (seg[k, 0, 0] + seg[k, 1, 0])
+        mid[k, 1] = 0.5 * (seg[k, 0, 1] + seg[k, 1, 1])
+        half[k] = 0.5 * np.hypot(seg[k, 1, 0] - seg[k, 0, 0], seg[k, 1, 1] - seg[k, 0, 1])
+    close = too_close(g, seg, mid, half, lonely, tol)
+    kept = 0
+    for i in range(g.shape[0]):
+        if not close[i]:
+            g[kept, 0] = g[i, 0]
+            g[kept, 1] = g[i, 1]
+            kept += 1
+    g, inside = clear_edges(g[:kept], seg, mid, half, rounds)
+    out = np.empty((g.shape[0] - np.count_nonzero(inside), 2))
+    j = 0
+    for i in range(g.shape[0]):
+        if not inside[i]:
+            out[j, 0] = g[i, 0]
+            out[j, 1] = g[i, 1]
+            j += 1
+    return out
+
+
 # -- reductions over the neighbour edges --------------------------------------------------------
 @njit(cache=True)
 def smallest_around(values, i, j):
