@@ -88,6 +88,9 @@ class Boundary:
 
     def wrap(self, positions: np.ndarray) -> None:
         """Bring y back into [0, height) in place."""
+        if positions.flags.c_contiguous and positions.dtype == np.float64:
+            kernels.wrap_y(positions, float(self.height))
+            return
         y = positions[:, 1]
         np.mod(y, self.height, out=y)
         # np.mod can return exactly `height` for tiny negative inputs

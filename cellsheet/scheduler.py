@@ -337,9 +337,14 @@ class Simulation:
         """Gates (cheap ones first, stopping when none pass), placement, bookkeeping."""
         tissue = self.tissue
         impls = self._impls("cellsheet_division_gate")
-        impls.sort(key=lambda i: bool(getattr(self.pm.get_plugin(i.plugin_name), "needs", ()))
-                   or "geometry" in i.argnames)
+        # Gates that need no geometry go first, so that a step where none of them passes a
+        # cell computes none. When the next step's drifts need this geometry anyway, it
+        # costs nothing here and the geometry gates (few cells are large enough) go first.
+        geometry_free = bool(self._step_needs)
+        impls.sort(key=lambda i: (bool(getattr(self.pm.get_plugin(i.plugin_name), "needs", ()))
+                                  or "geometry" in i.argnames) != geometry_free)
         mask = np.ones(len(tissue), dtype=bool)
+        candidates = np.arange(len(tissue))
         geo = None
         clock = _time.perf_counter
         for impl in impls:
@@ -350,8 +355,8 @@ class Simulation:
             if needs:
                 self._compute(geo, needs, "division:geometry")
             t = clock()
-            allowed = impl.function(*[{"sim": self, "tissue": tissue, "geometry": geo}[a]
-                                      for a in impl.argnames])
+            allowed = impl.function(*[{"sim": self, "tissue": tissue, "geometry": geo,
+                                       "candidates": candidates}[a] for a in impl.argnames])
             if self.profiling:
                 self.profile[f"rule:{impl.plugin_name}:division_gate"] += clock() - t
             allowed = np.asarray(allowed, dtype=bool)
@@ -359,9 +364,10 @@ class Simulation:
                 raise PluginError(f"rule '{impl.plugin_name}' returned a gate of shape "
                                   f"{allowed.shape}; expected ({len(tissue)},)")
             mask &= allowed
-            if not mask.any():
+            candidates = np.flatnonzero(mask)
+            if not len(candidates):
                 return
-        mothers = np.flatnonzero(mask)
+        mothers = candidates
         geo = self.geometry
         self._compute(geo, self._plan_get("place_needs"), "division:geometry")
         daughters_at = self._hook("cellsheet_division_place", True, sim=self, tissue=tissue,

@@ -180,9 +180,12 @@ def test_gate_rules_directly():
     np.testing.assert_array_equal(ShapeGate(ShapeGate.Params(R0=2.0)).cellsheet_division_gate(geo),
                                   [False, False, True, False])
     t = tissue_at(np.zeros((3, 2)), velocity=[[1.2, 1.6], [0.0, 1.99], [-3.0, 0.0]])
-    np.testing.assert_array_equal(
-        VelocityGate(VelocityGate.Params(v_max=2.0)).cellsheet_division_gate(t),
-        [False, True, False])
+    gate = VelocityGate(VelocityGate.Params(v_max=2.0))
+    np.testing.assert_array_equal(gate.cellsheet_division_gate(t, np.arange(3)),
+                                  [False, True, False])
+    # only the candidates are evaluated; the others are left out
+    np.testing.assert_array_equal(gate.cellsheet_division_gate(t, np.array([0, 2])),
+                                  [False, False, False])
 
 
 # -- a rule that is switched off is not part of the run ------------------------------------

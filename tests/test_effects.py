@@ -167,6 +167,44 @@ def test_geometry_gates_run_only_once_a_cheap_gate_passes_someone(geometries):
     assert len(ready.tissue) > 64
 
 
+def test_when_the_drifts_need_the_geometry_the_geometry_gates_go_first():
+    # the geometry of the updated state is the next step's anyway: the selective area gate
+    # runs first, and the velocity gate is handed only the cells it let through
+    from cellsheet_rules.division import AreaGate, VelocityGate
+
+    calls = []
+
+    class CountingAreaGate(AreaGate):
+        @hookimpl
+        def cellsheet_division_gate(self, geometry):
+            allowed = super().cellsheet_division_gate(geometry)
+            calls.append(("area", int(np.count_nonzero(allowed))))
+            return allowed
+
+    class CountingVelocityGate(VelocityGate):
+        @hookimpl
+        def cellsheet_division_gate(self, tissue, candidates):
+            calls.append(("velocity", len(candidates), len(tissue)))
+            return super().cellsheet_division_gate(tissue, candidates)
+
+    registry = dict(available_rules(), velocity_gate=CountingVelocityGate,
+                    area_gate=CountingAreaGate)
+    params = {"division_timer": {"initial_max": 0.0}, "area_gate": {"R_d": 2.75}}
+    make_sim(["euler_maruyama", "velocity_damping", "pair_potential"] + DIVISION,
+             registry=registry, params=params).run(5)
+    assert calls and calls[0][0] == "area"
+    velocity = [k for k, c in enumerate(calls) if c[0] == "velocity"]
+    assert velocity
+    for k in velocity:  # right after the area gate, handed at most the cells it allowed
+        assert calls[k - 1][0] == "area"
+        assert calls[k][1] <= calls[k - 1][1] < calls[k][2]  # fewer than the sheet's
+    # the control: with no drift needing a geometry the cheap gates go first
+    calls.clear()
+    make_sim(["euler_maruyama", "velocity_damping"] + DIVISION, registry=registry,
+             params=params).run(5)
+    assert calls[0][0] == "velocity" and calls[0][1] == calls[0][2]
+
+
 # -- kappa = 0: the motility equation is integrated only when something reads motility -------
 class Integrator(Rule):
     """Euler, recording the dm it is given; it may be given dm=None."""

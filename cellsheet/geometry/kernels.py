@@ -794,6 +794,15 @@ def _mod(a, b):
 
 
 @njit(cache=True)
+def wrap_y(positions, height):
+    """y into [0, height) in place: numpy's remainder (``_mod``), and exactly ``height``
+    (from a tiny negative y) to 0."""
+    for i in range(positions.shape[0]):
+        y = _mod(positions[i, 1], height)
+        positions[i, 1] = 0.0 if y >= height else y
+
+
+@njit(cache=True)
 def corner_arcs(seg, vertex, th_out, th_back, k_points, step):
     """Centres and angles of the ghosts on the offset arcs around convex corners.
 

@@ -66,9 +66,11 @@ def cellsheet_constrain(sim, tissue):
 
 # -- division ---------------------------------------------------------------------------------
 @hookspec
-def cellsheet_division_gate(sim, tissue, geometry):
+def cellsheet_division_gate(sim, tissue, geometry, candidates):
     """A boolean mask (N,) of cells this rule allows to divide now; gates are AND-ed.
-    ``geometry`` is that of the state after this step's update."""
+    ``geometry`` is that of the state after this step's update. ``candidates`` are the rows
+    the gates called before this one still allow (every row for the first): a gate may
+    evaluate only those, its entries elsewhere are ignored."""
 
 
 @hookspec(firstresult=True)

@@ -92,9 +92,11 @@ class VelocityGate(Rule):
                              source="paper: v_max = 2 µm/hr")
 
     @hookimpl
-    def cellsheet_division_gate(self, tissue):
-        v = tissue.velocity
-        return np.hypot(v[:, 0], v[:, 1]) < self.params.v_max
+    def cellsheet_division_gate(self, tissue, candidates):
+        v = tissue.velocity[candidates]
+        out = np.zeros(len(tissue), dtype=bool)
+        out[candidates] = np.hypot(v[:, 0], v[:, 1]) < self.params.v_max
+        return out
 
 
 class ShapeGate(Rule):
