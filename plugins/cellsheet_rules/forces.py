@@ -15,7 +15,7 @@ from cellsheet.geometry import sum_per_cell
 from cellsheet.hooks import Rule, hookimpl
 from cellsheet.scene import param
 
-from .kernels import pair_force_sum
+from .kernels import pair_force_sum, wall_push
 
 
 class VelocityDamping(Rule):
@@ -117,10 +117,7 @@ class Wall(Rule):
     @hookimpl
     def cellsheet_velocity_drift(self, sim, tissue):
         x = tissue.position[:, 0] - sim.boundary.x_min
-        out = np.zeros((len(tissue), 2))
-        near = x <= self.params.x0
-        out[near, 0] = 2.0 * self.params.k * (self.params.x0 - x[near])
-        return out
+        return wall_push(x, float(self.params.x0), 2.0 * self.params.k)
 
     @hookimpl
     def cellsheet_constrain(self, sim, tissue):

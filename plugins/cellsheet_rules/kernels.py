@@ -57,3 +57,34 @@ def pair_force_sum(i: np.ndarray, sep: np.ndarray, areas: np.ndarray, U0: float,
     sep = np.ascontiguousarray(sep, dtype=np.float64)
     r, a, arg = _pair_exponent(i, sep, a_cell)
     return _pair_sum(i, sep, r, a, np.exp(arg), 2.0 * U0, 2.0 * U1, float(r_a), n)
+
+
+# -- the noise and the wall: one pass each instead of a handful of numpy temporaries ----------
+@njit(cache=True, error_model="numpy")
+def ou_drift(areas, eta, sigma0, rho0):
+    """σ_i η_i with σ_i = σ₀ max(2 - ρ_i/ρ₀, 0), ρ_i = 1/A_i (numpy's operations, in order)."""
+    out = np.empty((eta.shape[0], 2))
+    for i in range(eta.shape[0]):
+        x = 2.0 - (1.0 / areas[i]) / rho0
+        s = sigma0 * (x if (x >= 0.0 or x != x) else 0.0)  # np.maximum(x, 0.0)
+        out[i, 0] = s * eta[i, 0]
+        out[i, 1] = s * eta[i, 1]
+    return out
+
+
+@njit(cache=True)
+def ou_advance(eta, xi, dt, sqrt_dt, tau):
+    """η += (-η dt + √dt ξ)/τ in place (Euler-Maruyama for τ dη = -η dt + dW)."""
+    for i in range(eta.shape[0]):
+        for c in range(2):
+            eta[i, c] += (-eta[i, c] * dt + sqrt_dt * xi[i, c]) / tau
+
+
+@njit(cache=True)
+def wall_push(x, x0, two_k):
+    """(N, 2): 2k (x₀ - x) along x for cells with x <= x₀ (x from the wall), else 0."""
+    out = np.zeros((x.shape[0], 2))
+    for i in range(x.shape[0]):
+        if x[i] <= x0:
+            out[i, 0] = two_k * (x0 - x[i])
+    return out

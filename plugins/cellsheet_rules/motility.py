@@ -9,6 +9,8 @@ from cellsheet.geometry import sum_differences
 from cellsheet.hooks import Rule, hookimpl
 from cellsheet.scene import param
 
+from . import kernels
+
 
 class MotilityDecay(Rule):
     """-α₂ m."""
@@ -59,15 +61,17 @@ class OUNoise(Rule):
 
     @hookimpl
     def cellsheet_motility_drift(self, tissue, geometry):
-        return self.sigma(geometry.areas)[:, None] * tissue["eta"]
+        # compiled: the numbers of self.sigma(areas)[:, None] * eta (tested)
+        p = self.params
+        return kernels.ou_drift(np.ascontiguousarray(geometry.areas, dtype=np.float64),
+                                tissue["eta"], float(p.sigma0), float(p.rho0))
 
     @hookimpl
     def cellsheet_advance(self, sim, tissue, dt):
         # Euler-Maruyama for τ dη = -η dt + dW
-        tau = self.params.tau
         eta = tissue["eta"]
         xi = sim.rng.standard_normal(eta.shape)
-        eta += (-eta * dt + np.sqrt(dt) * xi) / tau
+        kernels.ou_advance(eta, xi, float(dt), float(np.sqrt(dt)), float(self.params.tau))
 
 
 class Alignment(Rule):
