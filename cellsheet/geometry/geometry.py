@@ -94,18 +94,13 @@ class Geometry:
         b = self.boundary
         g = self.ghosts
         mesh = g.mesh if g.mesh is not None else b.cell_mesh(self.positions)
-        gext, gsrc = b.periodic_images(g.points)
         k = len(mesh.points)
-        ext = np.concatenate([mesh.points, gext])
-        owner = np.concatenate([mesh.source, np.full(len(gext), -1)])
-        ghost_index = np.concatenate([np.full(k, -1), gsrc])
+        ext, owner, ghost_index, tris, nbr, changed = kernels.with_ghosts(
+            mesh.points, mesh.source, np.ascontiguousarray(g.points, dtype=np.float64),
+            float(b.height), float(b.margin), mesh.triangles, mesh.neighbours)
         m = len(mesh.triangles)
         made = -1
         if b.tessellation != "rebuild" and m:
-            tris = np.empty((m + 2 * len(gext), 3), dtype=np.int64)
-            nbr = np.empty_like(tris)
-            tris[:m], nbr[:m] = mesh.triangles, mesh.neighbours
-            changed = np.zeros(len(tris), dtype=bool)
             made = kernels.insert_points(ext, tris, nbr, m, k, changed)
             self.inserted = made >= 0
         if made >= 0:
@@ -164,9 +159,7 @@ class Geometry:
     @cached_property
     def centroids(self) -> np.ndarray:
         self._mark("centroids")
-        with np.errstate(divide="ignore", invalid="ignore"):
-            rel = self._cells[1] / self.areas[:, None]
-        return self.positions + rel
+        return kernels.centroids(self.positions, self._cells[1], self.areas)
 
     @cached_property
     def _edges(self):

@@ -212,6 +212,17 @@ def voronoi_cells(pts, tris, nbr, cc, n, frame0, frame1):
     return area, mom, far, far_pt, src, dst, length, open_cell, lost
 
 
+@njit(cache=True, error_model="numpy")
+def centroids(positions, moments, areas):
+    """positions + moments / areas: each polygon's centroid from its first moment about the
+    particle (NaN or inf for a cell of zero area, as numpy's division gives)."""
+    out = np.empty_like(positions)
+    for i in range(positions.shape[0]):
+        out[i, 0] = positions[i, 0] + moments[i, 0] / areas[i]
+        out[i, 1] = positions[i, 1] + moments[i, 1] / areas[i]
+    return out
+
+
 @njit(cache=True)
 def alpha_boundary(tris, nbr, radius, alpha, k_points, first_fixed):
     """Boundary of the alpha complex: the sides of kept triangles (circumradius <= alpha, all
@@ -268,6 +279,57 @@ def _incircle(pts, a, b, c, px, py):
     return ((adx * adx + ady * ady) * (bdx * cdy - bdy * cdx)
             + (bdx * bdx + bdy * bdy) * (cdx * ady - cdy * adx)
             + (cdx * cdx + cdy * cdy) * (adx * bdy - ady * bdx))
+
+
+@njit(cache=True)
+def with_ghosts(points, source, ghosts, height, margin, tris, nbr):
+    """The cells' mesh points followed by the ghosts and their images across the seam within
+    ``margin`` (those with y < margin shifted up by ``height``, then those with y >= height -
+    margin shifted down, as ``Boundary.periodic_images``), with each point's cell (-1 for
+    ghosts) and ghost (-1 for the rest); and the triangles copied into arrays with room for
+    the insertion of every ghost. Returns (points, owner, ghost_index, tris, nbr, changed)."""
+    k = points.shape[0]
+    g = ghosts.shape[0]
+    lo = 0
+    hi = 0
+    for i in range(g):
+        if ghosts[i, 1] < margin:
+            lo += 1
+        if ghosts[i, 1] >= height - margin:
+            hi += 1
+    total = k + g + lo + hi
+    ext = np.empty((total, 2))
+    owner = np.full(total, -1, dtype=np.int64)
+    ghost_index = np.full(total, -1, dtype=np.int64)
+    for i in range(k):
+        ext[i, 0] = points[i, 0]
+        ext[i, 1] = points[i, 1]
+        owner[i] = source[i]
+    r = k
+    for i in range(g):
+        ext[r, 0] = ghosts[i, 0]
+        ext[r, 1] = ghosts[i, 1]
+        ghost_index[r] = i
+        r += 1
+    for i in range(g):
+        if ghosts[i, 1] < margin:
+            ext[r, 0] = ghosts[i, 0] + 0.0
+            ext[r, 1] = ghosts[i, 1] + height
+            ghost_index[r] = i
+            r += 1
+    for i in range(g):
+        if ghosts[i, 1] >= height - margin:
+            ext[r, 0] = ghosts[i, 0] - 0.0
+            ext[r, 1] = ghosts[i, 1] - height
+            ghost_index[r] = i
+            r += 1
+    m = tris.shape[0]
+    out_t = np.empty((m + 2 * (total - k), 3), dtype=np.int64)
+    out_n = np.empty_like(out_t)
+    out_t[:m] = tris
+    out_n[:m] = nbr
+    changed = np.zeros(out_t.shape[0], dtype=np.bool_)
+    return ext, owner, ghost_index, out_t, out_n, changed
 
 
 @njit(cache=True)
