@@ -17,7 +17,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _before(pts, i, j):
     """Point i sorts before point j (by x, then y): an order that depends on coordinates
     only, not on how the points or triangles happen to be numbered."""
@@ -25,59 +25,16 @@ def _before(pts, i, j):
 
 
 @njit(cache=True)
-def _circumcentre(pts, tris, t, cc, rad):
-    """Circumcentre and circumradius of triangle t into cc[t], rad[t], computed relative to
-    the corner opposite the longest edge: its two edge vectors are the short ones, so the
-    cross product keeps its digits even for slivers whose other corners nearly coincide.
-    Ties go to the corner that sorts first, so the result does not depend on how a triangle
-    is stored."""
-    best = 0
-    longest = -1.0
-    for k in range(3):  # edge opposite corner k joins corners k+1 and k+2
-        b = tris[t, (k + 1) % 3]
-        c = tris[t, (k + 2) % 3]
-        dx = pts[c, 0] - pts[b, 0]
-        dy = pts[c, 1] - pts[b, 1]
-        ln = dx * dx + dy * dy
-        if ln > longest or (ln == longest and _before(pts, tris[t, k], tris[t, best])):
-            longest = ln
-            best = k
-    a = tris[t, best]
-    b = tris[t, (best + 1) % 3]
-    c = tris[t, (best + 2) % 3]
-    abx = pts[b, 0] - pts[a, 0]
-    aby = pts[b, 1] - pts[a, 1]
-    acx = pts[c, 0] - pts[a, 0]
-    acy = pts[c, 1] - pts[a, 1]
-    d = 2.0 * (abx * acy - aby * acx)
-    ab2 = abx * abx + aby * aby
-    ac2 = acx * acx + acy * acy
-    if d == 0.0:
-        ux = np.inf
-        uy = np.inf
-    else:
-        ux = (acy * ab2 - aby * ac2) / d
-        uy = (abx * ac2 - acx * ab2) / d
-    cc[t, 0] = pts[a, 0] + ux
-    cc[t, 1] = pts[a, 1] + uy
-    rad[t] = np.sqrt(ux * ux + uy * uy)
-
-
-@njit(cache=True)
-def circumcentres(pts, tris):
-    """Circumcentres (M, 2) and circumradii (M,) (see ``_circumcentre``)."""
-    m = tris.shape[0]
-    cc = np.empty((m, 2))
-    rad = np.empty(m)
-    for t in range(m):
-        _circumcentre(pts, tris, t, cc, rad)
-    return cc, rad
-
-
-@njit(cache=True)
 def refresh_circumcentres(pts, tris, cc_old, rad_old, changed):
-    """Circumcentres and radii after insertions: the old ones where a triangle kept its slot
-    and its corners (``changed[t]`` False, t below the old count), computed for the rest."""
+    """Circumcentres (M, 2) and circumradii (M,), kept from ``cc_old``/``rad_old`` where a
+    triangle kept its slot and its corners (``changed[t]`` False, t below the old count) and
+    computed for the rest.
+
+    Each is computed relative to the corner opposite the longest edge: its two edge vectors
+    are the short ones, so the cross product keeps its digits even for slivers whose other
+    corners nearly coincide. Ties go to the corner that sorts first, so the result does not
+    depend on how a triangle is stored. (One loop with the arithmetic written out: numba
+    makes a helper that writes arrays or returns a tuple two to three times slower here.)"""
     m = tris.shape[0]
     m_old = cc_old.shape[0]
     cc = np.empty((m, 2))
@@ -87,9 +44,47 @@ def refresh_circumcentres(pts, tris, cc_old, rad_old, changed):
             cc[t, 0] = cc_old[t, 0]
             cc[t, 1] = cc_old[t, 1]
             rad[t] = rad_old[t]
+            continue
+        best = 0
+        longest = -1.0
+        for k in range(3):  # edge opposite corner k joins corners k+1 and k+2
+            b = tris[t, (k + 1) % 3]
+            c = tris[t, (k + 2) % 3]
+            dx = pts[c, 0] - pts[b, 0]
+            dy = pts[c, 1] - pts[b, 1]
+            ln = dx * dx + dy * dy
+            if ln > longest or (ln == longest and _before(pts, tris[t, k], tris[t, best])):
+                longest = ln
+                best = k
+        a = tris[t, best]
+        b = tris[t, (best + 1) % 3]
+        c = tris[t, (best + 2) % 3]
+        abx = pts[b, 0] - pts[a, 0]
+        aby = pts[b, 1] - pts[a, 1]
+        acx = pts[c, 0] - pts[a, 0]
+        acy = pts[c, 1] - pts[a, 1]
+        d = 2.0 * (abx * acy - aby * acx)
+        ab2 = abx * abx + aby * aby
+        ac2 = acx * acx + acy * acy
+        if d == 0.0:
+            ux = np.inf
+            uy = np.inf
         else:
-            _circumcentre(pts, tris, t, cc, rad)
+            ux = (acy * ab2 - aby * ac2) / d
+            uy = (abx * ac2 - acx * ab2) / d
+        cc[t, 0] = pts[a, 0] + ux
+        cc[t, 1] = pts[a, 1] + uy
+        rad[t] = np.sqrt(ux * ux + uy * uy)
     return cc, rad
+
+
+_NONE_KEPT = (np.empty((0, 2)), np.empty(0), np.zeros(0, dtype=np.bool_))
+
+
+def circumcentres(pts, tris):
+    """Circumcentres (M, 2) and circumradii (M,) of every triangle (see
+    ``refresh_circumcentres``)."""
+    return refresh_circumcentres(pts, tris, *_NONE_KEPT)
 
 
 @njit(cache=True)
@@ -259,14 +254,14 @@ def alpha_boundary(tris, nbr, radius, alpha, k_points, first_fixed):
     return edges, covered
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _orient(pts, a, b, px, py):
     """Twice the signed area of (a, b, p): > 0 when p is left of a -> b."""
     return ((pts[b, 0] - pts[a, 0]) * (py - pts[a, 1])
             - (pts[b, 1] - pts[a, 1]) * (px - pts[a, 0]))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _incircle(pts, a, b, c, px, py):
     """> 0 when p is strictly inside the circumcircle of the counter-clockwise (a, b, c);
     evaluated relative to p to keep the lifted terms small."""
@@ -469,7 +464,7 @@ def collinear(pts):
     return worst <= 1e-12 * best
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _replace_neighbour(tris, nbr, o, old, new):
     """In triangle o, the side that faced ``old`` now faces ``new``."""
     for k in range(3):
@@ -478,7 +473,19 @@ def _replace_neighbour(tris, nbr, o, old, new):
             return
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
+def _illegal(pts, tris, nbr, t, e):
+    """The side of triangle t opposite corner e is not Delaunay: the far corner of the
+    triangle across lies strictly inside t's circumcircle (the test ``_flip`` makes; done
+    here first, without touching the arrays, it makes the sweep several times faster)."""
+    o = nbr[t, e]
+    a = tris[t, (e + 1) % 3]
+    b = tris[t, (e + 2) % 3]
+    d = tris[o, 0] + tris[o, 1] + tris[o, 2] - a - b
+    return _incircle(pts, tris[t, e], a, b, pts[d, 0], pts[d, 1]) > 0.0
+
+
+@njit(cache=True, inline="always")
 def _flip(pts, tris, nbr, t, e, need_illegal):
     """Flip the side of triangle t opposite its corner e, if the two new triangles are
     counter-clockwise (and, with ``need_illegal``, only if the side is not Delaunay).
@@ -524,7 +531,7 @@ def _flip(pts, tris, nbr, t, e, need_illegal):
     return o
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _area2(pts, tris, t):
     return _orient(pts, tris[t, 0], tris[t, 1], pts[tris[t, 2], 0], pts[tris[t, 2], 1])
 
@@ -564,7 +571,7 @@ def repair(pts, tris, nbr, m, max_flips):
     top = 0
     for t in range(m):
         for e in range(3):
-            if nbr[t, e] <= t:
+            if nbr[t, e] <= t or not _illegal(pts, tris, nbr, t, e):
                 continue
             o = _flip(pts, tris, nbr, t, e, True)
             if o < 0:
@@ -581,6 +588,8 @@ def repair(pts, tris, nbr, m, max_flips):
         t = stack[top]
         queued[t] = False
         for e in range(3):
+            if nbr[t, e] < 0 or not _illegal(pts, tris, nbr, t, e):
+                continue
             o = _flip(pts, tris, nbr, t, e, True)
             if o < 0:
                 continue
@@ -799,7 +808,7 @@ def _bins(points, size):
     return x0, y0, nx, ny, start, items
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _near(px, py, x0, y0, size, nx, ny, start, items, out):
     """The items in the 3 x 3 bins around (px, py), written to ``out``; returns how many."""
     bx = int(np.floor((px - x0) / size))
@@ -843,7 +852,7 @@ def edge_ghosts(seg, r, h):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _mod(a, b):
     """numpy's float remainder (the sign of b; exact, from fmod)."""
     m = np.fmod(a, b)
