@@ -163,6 +163,12 @@ def voronoi_cells(pts, tris, nbr, cc, n, frame0, frame1):
             qy[j + 1 - lo] = y0
         px = pts[p, 0]
         py = pts[p, 1]
+        # the sums in locals (numba cannot keep area[p] in a register: arrays may alias)
+        ar = 0.0
+        m0 = 0.0
+        m1 = 0.0
+        fd = -1.0
+        ft = -1
         for j in range(lo, hi):
             t = ct[j]
             k = ck[j]
@@ -176,13 +182,13 @@ def voronoi_cells(pts, tris, nbr, cc, n, frame0, frame1):
             mry = 0.5 * (pts[r, 1] - py)
             a1 = 0.5 * (mqx * cy - mqy * cx)
             a2 = 0.5 * (cx * mry - cy * mrx)
-            area[p] += a1 + a2
-            mom[p, 0] += (a1 * (mqx + cx) + a2 * (cx + mrx)) / 3.0
-            mom[p, 1] += (a1 * (mqy + cy) + a2 * (cy + mry)) / 3.0
+            ar += a1 + a2
+            m0 += (a1 * (mqx + cx) + a2 * (cx + mrx)) / 3.0
+            m1 += (a1 * (mqy + cy) + a2 * (cy + mry)) / 3.0
             d = np.sqrt(cx * cx + cy * cy)
-            if d > far[p]:
-                far[p] = d
-                far_t[p] = t
+            if d > fd:
+                fd = d
+                ft = t
             # both sides of p in this triangle need a triangle across for a closed star
             if open_cell < 0 and (nbr[t, (k + 1) % 3] < 0 or nbr[t, (k + 2) % 3] < 0
                                   or frame0 <= q < frame1 or frame0 <= r < frame1):
@@ -196,6 +202,11 @@ def voronoi_cells(pts, tris, nbr, cc, n, frame0, frame1):
                 dx = cc[t, 0] - cc[other, 0]
                 dy = cc[t, 1] - cc[other, 1]
                 length[j] = np.sqrt(dx * dx + dy * dy)
+        area[p] = ar
+        mom[p, 0] = m0
+        mom[p, 1] = m1
+        far[p] = fd
+        far_t[p] = ft
     far_pt = np.full((n, 2), np.nan)  # the furthest vertex itself (NaN for a lost cell)
     for p in range(n):
         t = far_t[p]
