@@ -25,24 +25,32 @@ def _scan(position, velocity, motility, before, height, local_area, fraction):
             if not (np.isfinite(col[i, 0]) and np.isfinite(col[i, 1])):
                 return c, i, -1, 0.0, 0.0
     worst = -1
-    worst_ratio = 1.0
-    worst_jump = 0.0
-    worst_limit = 0.0
+    worst_ratio = 1.0  # compared squared: no square roots for the cells that are fine
     if local_area.shape[0] == 0:
         return -1, -1, -1, 0.0, 0.0
+    half = 0.5 * height
+    f2 = fraction * fraction / np.pi
     for i in range(n):
         dx = position[i, 0] - before[i, 0]
         dy = position[i, 1] - before[i, 1]
-        dy -= height * np.round(dy / height)  # the minimum image across the seam
-        jump = np.hypot(dx, dy)
-        limit = fraction * np.sqrt(local_area[i] / np.pi)
-        if limit > 0.0:
-            ratio = jump / limit
+        if dy > half:  # the minimum image across the seam (a cell wraps at most once)
+            dy -= height
+        elif dy < -half:
+            dy += height
+        jump2 = dx * dx + dy * dy
+        limit2 = f2 * local_area[i]
+        if limit2 > 0.0:
+            ratio = jump2 / limit2
         else:
-            ratio = np.inf if jump > 0.0 else 0.0
+            ratio = np.inf if jump2 > 0.0 else 0.0
         if ratio > worst_ratio:
-            worst, worst_ratio, worst_jump, worst_limit = i, ratio, jump, limit
-    return -1, -1, worst, worst_jump, worst_limit
+            worst, worst_ratio = i, ratio
+    if worst < 0:
+        return -1, -1, -1, 0.0, 0.0
+    dx = position[worst, 0] - before[worst, 0]
+    dy = position[worst, 1] - before[worst, 1]
+    dy -= height * np.round(dy / height)
+    return -1, -1, worst, np.hypot(dx, dy), fraction * np.sqrt(local_area[worst] / np.pi)
 
 
 def check_step(tissue, before: np.ndarray, height: float, local_area, fraction: float,

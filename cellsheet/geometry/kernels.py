@@ -1102,10 +1102,17 @@ def smallest_around(values, i, j):
     """For each cell, the smallest of its own value and those of its neighbours j over the
     edges i -> j (a NaN anywhere in that set wins, as with ``np.minimum``)."""
     out = values.copy()
-    for k in range(i.shape[0]):
-        v = values[j[k]]
-        if v < out[i[k]] or v != v:
-            out[i[k]] = v
+    k = 0
+    e = i.shape[0]
+    while k < e:  # the edges come grouped by i: one running minimum per run
+        c = i[k]
+        low = out[c]
+        while k < e and i[k] == c:
+            v = values[j[k]]
+            if v < low or v != v:
+                low = v
+            k += 1
+        out[c] = low
     return out
 
 
