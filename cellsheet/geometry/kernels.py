@@ -18,6 +18,19 @@ from numba import njit
 
 
 @njit(cache=True, inline="always")
+def _next(k):
+    """(k + 1) % 3 for a corner k in 0, 1, 2, without the division (it costs a fifth of the
+    per-cell pass)."""
+    return k + 1 if k < 2 else 0
+
+
+@njit(cache=True, inline="always")
+def _prev(k):
+    """(k + 2) % 3 for a corner k in 0, 1, 2."""
+    return k - 1 if k > 0 else 2
+
+
+@njit(cache=True, inline="always")
 def _before(pts, i, j):
     """Point i sorts before point j (by x, then y): an order that depends on coordinates
     only, not on how the points or triangles happen to be numbered."""
@@ -48,8 +61,8 @@ def refresh_circumcentres(pts, tris, cc_old, rad_old, changed):
         best = 0
         longest = -1.0
         for k in range(3):  # edge opposite corner k joins corners k+1 and k+2
-            b = tris[t, (k + 1) % 3]
-            c = tris[t, (k + 2) % 3]
+            b = tris[t, _next(k)]
+            c = tris[t, _prev(k)]
             dx = pts[c, 0] - pts[b, 0]
             dy = pts[c, 1] - pts[b, 1]
             ln = dx * dx + dy * dy
@@ -57,8 +70,8 @@ def refresh_circumcentres(pts, tris, cc_old, rad_old, changed):
                 longest = ln
                 best = k
         a = tris[t, best]
-        b = tris[t, (best + 1) % 3]
-        c = tris[t, (best + 2) % 3]
+        b = tris[t, _next(best)]
+        c = tris[t, _prev(best)]
         abx = pts[b, 0] - pts[a, 0]
         aby = pts[b, 1] - pts[a, 1]
         acx = pts[c, 0] - pts[a, 0]
@@ -147,7 +160,7 @@ def voronoi_cells(pts, tris, nbr, cc, n, frame0, frame1):
         for i in range(lo, hi):  # insertion sort of the star by q (x, then y)
             t0 = ct[i]
             k0 = ck[i]
-            q0 = tris[t0, (k0 + 1) % 3]
+            q0 = tris[t0, _next(k0)]
             x0 = pts[q0, 0]
             y0 = pts[q0, 1]
             j = i - 1
@@ -172,8 +185,8 @@ def voronoi_cells(pts, tris, nbr, cc, n, frame0, frame1):
         for j in range(lo, hi):
             t = ct[j]
             k = ck[j]
-            q = tris[t, (k + 1) % 3]
-            r = tris[t, (k + 2) % 3]
+            q = tris[t, _next(k)]
+            r = tris[t, _prev(k)]
             cx = cc[t, 0] - px
             cy = cc[t, 1] - py
             mqx = 0.5 * (pts[q, 0] - px)
@@ -190,12 +203,12 @@ def voronoi_cells(pts, tris, nbr, cc, n, frame0, frame1):
                 fd = d
                 ft = t
             # both sides of p in this triangle need a triangle across for a closed star
-            if open_cell < 0 and (nbr[t, (k + 1) % 3] < 0 or nbr[t, (k + 2) % 3] < 0
+            if open_cell < 0 and (nbr[t, _next(k)] < 0 or nbr[t, _prev(k)] < 0
                                   or frame0 <= q < frame1 or frame0 <= r < frame1):
                 open_cell = p
             src[j] = p
             dst[j] = q
-            other = nbr[t, (k + 2) % 3]  # the triangle right of p -> q
+            other = nbr[t, _prev(k)]  # the triangle right of p -> q
             if other < 0:
                 length[j] = np.inf
             else:
@@ -248,7 +261,7 @@ def alpha_boundary(tris, nbr, radius, alpha, k_points, first_fixed):
             continue
         for k in range(3):
             covered[tris[t, k]] = True
-            o = nbr[t, (k + 2) % 3]
+            o = nbr[t, _prev(k)]
             if o < 0 or not kept[o]:
                 nb += 1
     edges = np.empty((nb, 2), dtype=np.int64)
@@ -257,10 +270,10 @@ def alpha_boundary(tris, nbr, radius, alpha, k_points, first_fixed):
         if not kept[t]:
             continue
         for k in range(3):
-            o = nbr[t, (k + 2) % 3]
+            o = nbr[t, _prev(k)]
             if o < 0 or not kept[o]:
                 edges[j, 0] = tris[t, k]
-                edges[j, 1] = tris[t, (k + 1) % 3]
+                edges[j, 1] = tris[t, _next(k)]
                 j += 1
     return edges, covered
 
@@ -370,8 +383,8 @@ def insert_points(pts, tris, nbr, m, first, changed):
             moved = False
             for j in range(3):
                 e = (j + rot) % 3
-                a = tris[t, (e + 1) % 3]
-                b = tris[t, (e + 2) % 3]
+                a = tris[t, _next(e)]
+                b = tris[t, _prev(e)]
                 if _orient(pts, a, b, px, py) < 0.0:
                     o = nbr[t, e]
                     if o < 0:
@@ -406,8 +419,8 @@ def insert_points(pts, tris, nbr, m, first, changed):
                     stack[ns] = o
                     ns += 1
                 else:
-                    ba[nb] = tris[c, (e + 1) % 3]
-                    bb[nb] = tris[c, (e + 2) % 3]
+                    ba[nb] = tris[c, _next(e)]
+                    bb[nb] = tris[c, _prev(e)]
                     bo[nb] = o
                     nb += 1
         if nb != nc + 2:  # the cavity is not a disk
@@ -437,7 +450,7 @@ def insert_points(pts, tris, nbr, m, first, changed):
             nbr[s, 0] = slots[vslot[b]]  # across (b, ip): the fan triangle starting at b
             if o >= 0:  # the outer triangle now faces s across b -> a
                 for k in range(3):
-                    if tris[o, (k + 1) % 3] == b and tris[o, (k + 2) % 3] == a:
+                    if tris[o, _next(k)] == b and tris[o, _prev(k)] == a:
                         nbr[o, k] = s
                         break
         for i in range(nb):
@@ -490,8 +503,8 @@ def _illegal(pts, tris, nbr, t, e):
     triangle across lies strictly inside t's circumcircle (the test ``_flip`` makes; done
     here first, without touching the arrays, it makes the sweep several times faster)."""
     o = nbr[t, e]
-    a = tris[t, (e + 1) % 3]
-    b = tris[t, (e + 2) % 3]
+    a = tris[t, _next(e)]
+    b = tris[t, _prev(e)]
     d = tris[o, 0] + tris[o, 1] + tris[o, 2] - a - b
     return _incircle(pts, tris[t, e], a, b, pts[d, 0], pts[d, 1]) > 0.0
 
@@ -505,8 +518,8 @@ def _flip(pts, tris, nbr, t, e, need_illegal):
     if o < 0:
         return -1
     c = tris[t, e]
-    a = tris[t, (e + 1) % 3]
-    b = tris[t, (e + 2) % 3]
+    a = tris[t, _next(e)]
+    b = tris[t, _prev(e)]
     d = tris[o, 0] + tris[o, 1] + tris[o, 2] - a - b  # the corner of o off the side a-b
     if need_illegal and _incircle(pts, c, a, b, pts[d, 0], pts[d, 1]) <= 0.0:
         return -1
@@ -519,10 +532,10 @@ def _flip(pts, tris, nbr, t, e, need_illegal):
     if (_orient(pts, c, a, pts[d, 0], pts[d, 1]) <= 0.0
             or _orient(pts, c, d, pts[b, 0], pts[b, 1]) <= 0.0):
         return -1
-    t_bc = nbr[t, (e + 1) % 3]  # opposite a in t: side b -> c
-    t_ca = nbr[t, (e + 2) % 3]  # opposite b in t: side c -> a
-    t_ad = nbr[o, (f + 1) % 3]  # in o = (d, b, a): opposite b is side a -> d
-    t_db = nbr[o, (f + 2) % 3]  # opposite a is side d -> b
+    t_bc = nbr[t, _next(e)]  # opposite a in t: side b -> c
+    t_ca = nbr[t, _prev(e)]  # opposite b in t: side c -> a
+    t_ad = nbr[o, _next(f)]  # in o = (d, b, a): opposite b is side a -> d
+    t_db = nbr[o, _prev(f)]  # opposite a is side d -> b
     tris[t, 0] = c
     tris[t, 1] = a
     tris[t, 2] = d
