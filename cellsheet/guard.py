@@ -20,10 +20,15 @@ def _scan(position, velocity, motility, before, height, local_area, fraction):
     its jump, its limit), limit = fraction · √(local_area/π); cells with a zero limit count
     as infinitely far over it when they moved at all."""
     n = position.shape[0]
-    for c, col in enumerate((position, velocity, motility)):
-        for i in range(n):
-            if not (np.isfinite(col[i, 0]) and np.isfinite(col[i, 1])):
-                return c, i, -1, 0.0, 0.0
+    for i in range(n):
+        if not (np.isfinite(position[i, 0]) and np.isfinite(position[i, 1])):
+            return 0, i, -1, 0.0, 0.0
+    for i in range(n):
+        if not (np.isfinite(velocity[i, 0]) and np.isfinite(velocity[i, 1])):
+            return 1, i, -1, 0.0, 0.0
+    for i in range(n):
+        if not (np.isfinite(motility[i, 0]) and np.isfinite(motility[i, 1])):
+            return 2, i, -1, 0.0, 0.0
     worst = -1
     worst_ratio = 1.0  # compared squared: no square roots for the cells that are fine
     if local_area.shape[0] == 0:

@@ -249,8 +249,9 @@ def alpha_boundary(tris, nbr, radius, alpha, k_points, first_fixed):
     begin) whose neighbour across is not kept, oriented with the kept triangle on their left,
     and which points belong to no kept triangle."""
     m = tris.shape[0]
-    kept = radius <= alpha
+    kept = np.empty(m, dtype=np.bool_)
     for t in range(m):
+        kept[t] = radius[t] <= alpha
         if (tris[t, 0] >= first_fixed or tris[t, 1] >= first_fixed
                 or tris[t, 2] >= first_fixed):
             kept[t] = False
@@ -345,8 +346,10 @@ def with_ghosts(points, source, ghosts, height, margin, tris, nbr):
     m = tris.shape[0]
     out_t = np.empty((m + 2 * (total - k), 3), dtype=np.int64)
     out_n = np.empty_like(out_t)
-    out_t[:m] = tris
-    out_n[:m] = nbr
+    for t in range(m):  # (loops: a slice assignment costs seconds of compilation)
+        for c in range(3):
+            out_t[t, c] = tris[t, c]
+            out_n[t, c] = nbr[t, c]
     changed = np.zeros(out_t.shape[0], dtype=np.bool_)
     return ext, owner, ghost_index, out_t, out_n, changed
 
@@ -488,7 +491,7 @@ def collinear(pts):
     return worst <= 1e-12 * best
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _replace_neighbour(tris, nbr, o, old, new):
     """In triangle o, the side that faced ``old`` now faces ``new``."""
     for k in range(3):
@@ -509,7 +512,7 @@ def _illegal(pts, tris, nbr, t, e):
     return _incircle(pts, tris[t, e], a, b, pts[d, 0], pts[d, 1]) > 0.0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _flip(pts, tris, nbr, t, e, need_illegal):
     """Flip the side of triangle t opposite its corner e, if the two new triangles are
     counter-clockwise (and, with ``need_illegal``, only if the side is not Delaunay).
@@ -812,10 +815,17 @@ def _bins(points, size):
     """A uniform grid of square bins of side ``size`` over ``points``: (origin x, origin y,
     bins along x, bins along y, start of each bin's run, point indices sorted by bin)."""
     k = points.shape[0]
-    x0 = points[:, 0].min()
-    y0 = points[:, 1].min()
-    nx = int((points[:, 0].max() - x0) / size) + 1
-    ny = int((points[:, 1].max() - y0) / size) + 1
+    x0 = np.inf
+    y0 = np.inf
+    x1 = -np.inf
+    y1 = -np.inf
+    for i in range(k):
+        x0 = min(x0, points[i, 0])
+        y0 = min(y0, points[i, 1])
+        x1 = max(x1, points[i, 0])
+        y1 = max(y1, points[i, 1])
+    nx = int((x1 - x0) / size) + 1
+    ny = int((y1 - y0) / size) + 1
     start = np.zeros(nx * ny + 1, dtype=np.int64)
     where = np.empty(k, dtype=np.int64)
     for i in range(k):
