@@ -27,7 +27,6 @@ class MeshTracker:
     STALE_FRACTION = 0.2
     RESORT_FRACTION = 0.1  # re-sort the triangles once this many are new or flipped
 
-
     def __init__(self, boundary):
         self.boundary = boundary
         self._src = None  # cell row of each tracked point
