@@ -327,12 +327,27 @@ def _plugins() -> int:
         print(f"    hooks: {', '.join(hooks)}")
         if getattr(cls, "needs", None):
             print(f"    needs: {', '.join(sorted(cls.needs))}")
+        reads = _default_reads(cls)
+        if reads:
+            print(f"    reads: {', '.join(sorted(reads))}")
         params = getattr(cls, "Params", None)
         if params is not None:
             for row in describe_params(params):
                 unit = f" {row['unit']}" if row["unit"] else ""
                 print(f"    {row['name']} = {row['default']!r}{unit}  {row['doc']}")
     return 0
+
+
+def _default_reads(cls) -> frozenset:
+    """The tissue state a rule reads with its default parameters (``reads`` may depend on
+    them, e.g. propulsion reads motility only when κ ≠ 0); empty if it cannot be built so."""
+    reads = cls.__dict__.get("reads", getattr(cls, "reads", frozenset()))
+    if not isinstance(reads, property):
+        return frozenset(reads)
+    try:
+        return frozenset(cls().reads)
+    except Exception:  # a third-party rule that needs arguments to be built
+        return frozenset()
 
 
 if __name__ == "__main__":  # pragma: no cover

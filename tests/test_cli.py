@@ -150,6 +150,19 @@ def test_plugins_lists_every_builtin_rule(capsys):
     for param in ("beta = 0.16", "R_d = 5.2", "kappa = 1.0", "v_max = 2.0", "x0 = 2.0"):
         assert param in out
     assert "hooks: cellsheet_integrate" in out
+    # what each rule reads, under its own entry (propulsion's depends on κ: the default reads)
+    assert "reads: motility" in rule_entry(out, "propulsion")
+    assert "reads: eta" in rule_entry(out, "ou_noise")
+    assert "reads:" not in rule_entry(out, "area_gate")
+
+
+def rule_entry(out: str, name: str) -> str:
+    """The lines of ``cellsheet plugins`` output that describe rule ``name``."""
+    lines = out.split("\n")
+    start = next(i for i, line in enumerate(lines) if line.startswith(name + "  ("))
+    end = next((i for i in range(start + 1, len(lines)) if lines[i] and not lines[i][0].isspace()),
+               len(lines))
+    return "\n".join(lines[start:end])
 
 
 def test_plugins_subprocess():
