@@ -654,6 +654,18 @@ def comparison_table(conds: list, windows: Windows | None = None) -> tuple[list[
         single("speed_peak_time", None, None)
     single("border_speed", ref, lambda v: 2.0 <= v <= 3.0)
 
+    def sweep_change(key, g, param, symbol, metric, label, digits, criterion):
+        """Row ``key``: the relative change of ``metric`` from the first to the last
+        condition of the sweep ``g`` over ``param``, seed pair by seed pair, judged by
+        ``criterion``; the detail lists each condition's ensemble value."""
+        pairs = _pairs(metrics[g[0].name], metrics[g[-1].name])
+        mean, std, n = _stats(_rel(b[metric], a[metric]) for a, b in pairs)
+        det = f"{label}: " + "; ".join(
+            f"{symbol} = {dotted(c.scene)[param]:g}: {v[0]:.{digits}f} ± {v[1]:.{digits}f}"
+            for c, v in zip(g, (ens(c, metric) for c in g)))
+        add(key, mean, std, n, _group_name(g, param),
+            criterion(mean) if np.isfinite(mean) else None, fmt=".3f", detail=det)
+
     # R_d: growth and area
     g = sweep_group(conds, R_D, ref)
     info["R_d"] = [c.name for c in g]
@@ -667,14 +679,8 @@ def comparison_table(conds: list, windows: Windows | None = None) -> tuple[list[
         det = "⟨N_t(100)⟩: " + "; ".join(
             f"R_d = {dotted(c.scene)[R_D]:g}: {v[0]:.0f} ± {v[1]:.0f}" for c, v in zip(g, ns))
         add("rd_growth", mean, std, n, _group_name(g, R_D), ordered, fmt=".3f", detail=det)
-        rel = [_rel(b["bulk_area"], a["bulk_area"]) for a, b in _pairs(metrics[lo_c.name],
-                                                                        metrics[hi_c.name])]
-        mean, std, n = _stats(rel)
-        areas = [ens(c, "bulk_area") for c in g]
-        det = "bulk ⟨A⟩ (µm²): " + "; ".join(
-            f"R_d = {dotted(c.scene)[R_D]:g}: {v[0]:.1f} ± {v[1]:.1f}" for c, v in zip(g, areas))
-        add("rd_area", mean, std, n, _group_name(g, R_D),
-            abs(mean) <= 0.2 if np.isfinite(mean) else None, fmt=".3f", detail=det)
+        sweep_change("rd_area", g, R_D, "R_d", "bulk_area", "bulk ⟨A⟩ (µm²)", 1,
+                     lambda m: abs(m) <= 0.2)
     else:
         for key in ("rd_growth", "rd_area"):
             add(key, math.nan, math.nan, 0, "—", None,
@@ -684,20 +690,10 @@ def comparison_table(conds: list, windows: Windows | None = None) -> tuple[list[
     g = sweep_group(conds, BETA, ref)
     info["beta"] = [c.name for c in g]
     if g:
-        lo_c, hi_c = g[0], g[-1]
-        pairs = _pairs(metrics[lo_c.name], metrics[hi_c.name])
-        mean, std, n = _stats(_rel(b["steady_speed"], a["steady_speed"]) for a, b in pairs)
-        vs = [ens(c, "steady_speed") for c in g]
-        det = "steady ⟨v̄⟩ (µm/hr): " + "; ".join(
-            f"β = {dotted(c.scene)[BETA]:g}: {v[0]:.2f} ± {v[1]:.2f}" for c, v in zip(g, vs))
-        add("beta_speed", mean, std, n, _group_name(g, BETA),
-            mean <= -0.1 if np.isfinite(mean) else None, fmt=".3f", detail=det)
-        mean, std, n = _stats(_rel(b["border_end"], a["border_end"]) for a, b in pairs)
-        xs = [ens(c, "border_end") for c in g]
-        det = "x_b(100) (µm): " + "; ".join(
-            f"β = {dotted(c.scene)[BETA]:g}: {v[0]:.1f} ± {v[1]:.1f}" for c, v in zip(g, xs))
-        add("beta_border", mean, std, n, _group_name(g, BETA),
-            abs(mean) <= 0.1 if np.isfinite(mean) else None, fmt=".3f", detail=det)
+        sweep_change("beta_speed", g, BETA, "β", "steady_speed", "steady ⟨v̄⟩ (µm/hr)", 2,
+                     lambda m: m <= -0.1)
+        sweep_change("beta_border", g, BETA, "β", "border_end", "x_b(100) (µm)", 1,
+                     lambda m: abs(m) <= 0.1)
     else:
         for key in ("beta_speed", "beta_border"):
             add(key, math.nan, math.nan, 0, "—", None,
