@@ -132,7 +132,7 @@ def _wait_for_frames(path: Path, n: int, proc, timeout: float = 60.0) -> None:
 def test_killed_run_keeps_its_frames_and_resumes(tmp_path, how):
     sets = [a for s in SMALL for a in ("--set", s)]
     full, cut = tmp_path / "full.h5", tmp_path / "cut.h5"
-    steps = "1000"
+    steps = "2000"  # long enough that the kill lands mid-run even on a loaded machine
     subprocess.run(_cli(str(SCENE), *sets, "--steps", steps, "-o", str(full), "-q",
                         "--no-figure"), check=True, timeout=300)
     proc = subprocess.Popen(_cli(str(SCENE), *sets, "--steps", steps, "-o", str(cut), "-q",
