@@ -334,23 +334,15 @@ class Simulation:
                    self.scene.run.max_step_fraction, self.step_index + 1, dt)
 
     def _divide(self) -> None:
-        """Gates (cheap ones first, stopping when none pass), placement, bookkeeping."""
+        """Gates (in the order the plan fixed, stopping when none pass), placement,
+        bookkeeping."""
         tissue = self.tissue
-        impls = self._impls("cellsheet_division_gate")
-        # Gates that need no geometry go first, so that a step where none of them passes a
-        # cell computes none. When the next step's drifts need this geometry anyway, it
-        # costs nothing here and the geometry gates (few cells are large enough) go first.
-        geometry_free = bool(self._step_needs)
-        impls.sort(key=lambda i: (bool(getattr(self.pm.get_plugin(i.plugin_name), "needs", ()))
-                                  or "geometry" in i.argnames) != geometry_free)
         mask = np.ones(len(tissue), dtype=bool)
         candidates = np.arange(len(tissue))
         geo = None
         clock = _time.perf_counter
-        for impl in impls:
-            plugin = self.pm.get_plugin(impl.plugin_name)
-            needs = getattr(plugin, "needs", ())
-            if (needs or "geometry" in impl.argnames) and geo is None:
+        for impl, needs, wants_geometry in self._plan_get("gates"):
+            if wants_geometry and geo is None:
                 geo = self.geometry
             if needs:
                 self._compute(geo, needs, "division:geometry")
@@ -432,6 +424,17 @@ class Simulation:
             plan["place_needs"] = self.needs(rules_of("cellsheet_division_place"))
             plan["dm_optional"] = all(bool(getattr(r, "motility_optional", False))
                                       for r in rules_of("cellsheet_integrate"))
+            # Division gates: those that need no geometry go first, so that a step where
+            # none of them passes a cell computes none. When the next step's drifts need
+            # this geometry anyway, it costs nothing here and the geometry gates (few cells
+            # are large enough) go first.
+            gates = []
+            for impl in self._impls("cellsheet_division_gate"):
+                rule = self.pm.get_plugin(impl.plugin_name)
+                needs = frozenset(getattr(rule, "needs", ()))
+                gates.append((impl, needs, bool(needs) or "geometry" in impl.argnames))
+            geometry_free = bool(plan["step_needs"])
+            plan["gates"] = sorted(gates, key=lambda g: g[2] != geometry_free)
         return plan[key]
 
     @property

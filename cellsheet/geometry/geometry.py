@@ -20,7 +20,6 @@ Products (the names rules list in ``needs``):
 
 from __future__ import annotations
 
-from functools import cached_property
 
 import attrs
 import numpy as np
@@ -32,6 +31,27 @@ if TYPE_CHECKING:
 from ..errors import NumericalInstabilityError
 from . import kernels
 from .triangulation import circumcenters, delaunay_adjacency
+
+class cached_property:
+    """``functools.cached_property`` without its lock (Python 3.11 takes one on every first
+    access; a geometry is used by one thread, and its ten products a step made that cost
+    show up in the profile). The value lands in the instance ``__dict__``, which later
+    lookups find first, so ``"areas" in geo.__dict__`` still tells what was computed."""
+
+    def __init__(self, func):
+        self.func = func
+        self.__doc__ = func.__doc__
+        self.name = func.__name__
+
+    def __set_name__(self, owner, name):
+        self.name = name
+
+    def __get__(self, obj, owner=None):
+        if obj is None:
+            return self
+        value = obj.__dict__[self.name] = self.func(obj)
+        return value
+
 
 PRODUCTS = ("areas", "neighbours", "coordination", "centroids", "vertices", "front_ghosts",
             "polygons", "ghosts")
