@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import attrs
 import numpy as np
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 
 from cellsheet import Boundary, Geometry
@@ -25,6 +25,19 @@ def assert_same(fast: Geometry, slow: Geometry) -> None:
     np.testing.assert_array_equal(a.j, b.j)
     np.testing.assert_array_equal(a.separation, b.separation)
     np.testing.assert_array_equal(a.edge_length, b.edge_length)
+
+
+def assert_adjacency(tris: np.ndarray, nbr: np.ndarray) -> None:
+    """Every side's neighbour lists the same side, reversed, and points back."""
+    for t in range(len(tris)):
+        for k in range(3):
+            o = nbr[t, k]
+            if o < 0:
+                continue
+            a, b = tris[t, (k + 1) % 3], tris[t, (k + 2) % 3]
+            back = [j for j in range(3) if tris[o, (j + 1) % 3] == b and tris[o, (j + 2) % 3] == a]
+            assert len(back) == 1 and nbr[o, back[0]] == t, \
+                f"triangle {t} side {k} -> {o}: not mirrored ({tris[t]}, {tris[o]}, {nbr[o]})"
 
 
 def scratch(geo: Geometry, tessellation: str = "insert") -> Geometry:
@@ -59,9 +72,11 @@ def test_a_run_with_divisions_keeps_its_mesh_and_matches_from_scratch():
 
 @PROPERTY
 @given(st.integers(0, 2**32 - 1), st.floats(0.0, 0.6), st.integers(0, 4))
+@example(289, 0.5625, 4)  # folds leave a vertex with two triangles: a flip there was refused
 def test_moves_wraps_and_new_cells_match_from_scratch(seed, step, new_cells):
     """Random jiggles up to `step` µm (enough to fold flat triangles along the hull), a drift
-    in y that carries cells across the seam, and cells appended mid-way."""
+    in y that carries cells across the seam, and cells appended mid-way. The kept mesh's
+    adjacency stays consistent at every step."""
     rng = np.random.default_rng(seed)
     pts, height = lattice(6, 6, jitter=0.1, seed=seed % 1000)
     b = Boundary(height=height)
@@ -78,6 +93,7 @@ def test_moves_wraps_and_new_cells_match_from_scratch(seed, step, new_cells):
             ids = np.arange(len(pts))
         fast = Geometry(pts, b, ids=ids, tracker=tracker)
         assert_same(fast, scratch(fast))
+        assert_adjacency(tracker._tris, tracker._nbr)
 
 
 def test_removed_cells_rebuild_the_mesh():

@@ -539,6 +539,15 @@ def _flip(pts, tris, nbr, t, e, need_illegal):
     t_ca = nbr[t, _prev(e)]  # opposite b in t: side c -> a
     t_ad = nbr[o, _next(f)]  # in o = (d, b, a): opposite b is side a -> d
     t_db = nbr[o, _prev(f)]  # opposite a is side d -> b
+    # In a folded mesh a vertex can have only two or three triangles around it; then one
+    # triangle lies across two of these sides and "the side that faced t" is ambiguous, so
+    # the flip would corrupt the adjacency. It is refused (the repair then gives up and the
+    # mesh is rebuilt); in an unfolded mesh the orientation tests above already refuse it.
+    if t_bc == o or t_ca == o or t_ad == t or t_db == t:
+        return -1
+    if (t_bc >= 0 and (t_bc == t_ca or t_bc == t_ad or t_bc == t_db)) or (
+            t_ca >= 0 and (t_ca == t_ad or t_ca == t_db)) or (t_ad >= 0 and t_ad == t_db):
+        return -1
     tris[t, 0] = c
     tris[t, 1] = a
     tris[t, 2] = d

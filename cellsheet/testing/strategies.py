@@ -103,11 +103,12 @@ def hexagonal_patches(draw, *, jitter=None, max_columns: int = 6, max_rows: int 
 
 
 @st.composite
-def square_lattices(draw, *, max_columns: int = 6, max_rows: int = 7, x_min: float = 0.0):
-    """An exact square lattice: four cells on every Delaunay circle. Rows sit on the seam
-    (y = 0) or straddle it."""
-    cols = draw(st.integers(2, max_columns))
-    rows = draw(st.integers(3, max_rows))
+def square_lattices(draw, *, max_columns: int = 6, max_rows: int = 7, max_cells: int = 42,
+                    x_min: float = 0.0):
+    """An exact square lattice of at most ``max_cells`` (and at least 6) cells: four cells on
+    every Delaunay circle. Rows sit on the seam (y = 0) or straddle it."""
+    cols = draw(st.integers(2, max(2, min(max_columns, max_cells // 3))))
+    rows = draw(st.integers(3, max(3, min(max_rows, max_cells // cols))))
     s = draw(st.floats(2.2, 3.2))
     x_start = draw(st.floats(0.5, 3.0))
     y_off = draw(st.sampled_from([0.0, 0.5]))
@@ -205,7 +206,7 @@ def positions(kinds=VALID_KINDS, *, max_cells: int = 40, x_min: float = 0.0):
         "random": lambda: random_sheets(max_cells=max_cells, x_min=x_min),
         "hex_jittered": lambda: hexagonal_patches(x_min=x_min),
         "hex": lambda: hexagonal_patches(jitter=0.0, x_min=x_min),
-        "square": lambda: square_lattices(x_min=x_min),
+        "square": lambda: square_lattices(max_cells=max_cells, x_min=x_min),
         "collinear": lambda: collinear_rows(x_min=x_min),
         "duplicate": lambda: with_duplicate(max_cells=max_cells, x_min=x_min),
         "near_coincident": lambda: with_near_coincident(max_cells=max_cells, x_min=x_min),
