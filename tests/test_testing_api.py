@@ -67,8 +67,14 @@ def test_random_sheets_are_at_sheet_density(cfg):
     assert 2 <= len(pts) <= 40 and 8.0 <= H <= 25.0
     assert nearest(pts, H).min() > 0.4
     if len(pts) >= 10:
-        area = np.ptp(pts[:, 0]) * H  # the box they were thrown into, a little less
-        assert 0.05 < len(pts) / area < 0.5
+        # the points fill a box of density 0.08-0.3 per µm², and their own box is smaller:
+        # the lower bound always holds; the measured density exceeds the drawn one by the
+        # ratio of the boxes, which stays below 2 except with probability ~n 2^-(n-1)
+        # (a long hypothesis run found 10 points at 0.52)
+        area = np.ptp(pts[:, 0]) * H
+        assert 0.05 < len(pts) / area
+        if len(pts) >= 20:
+            assert len(pts) / area < 0.6
 
 
 @PROPERTY
@@ -85,8 +91,13 @@ def test_jittered_hexagonal_patch(cfg):
     pts, H = cfg
     r = nearest(pts, H)
     # Gaussian jitter has no bound, so single pairs can come close: check the typical
-    # spacing (a jitter of at most 25 % keeps the median near the lattice spacing)
-    assert np.ptp(r) > 1e-6 and 0.4 * D < np.median(r) < 1.5 * D and np.all(r > 0)
+    # spacing. A jitter of at most 25 % keeps the median near the lattice spacing, but only
+    # on a patch of some size: over 4 000 draws per size at jitter 0.25 the smallest median
+    # was 0.17 D on 2 x 3 cells and 0.27 D on 12 or more (a long hypothesis run found a
+    # 6-cell patch at 0.39 D)
+    assert np.ptp(r) > 1e-6 and np.median(r) < 1.5 * D and np.all(r > 0)
+    if len(pts) >= 12:
+        assert np.median(r) > 0.25 * D
 
 
 @PROPERTY
@@ -131,7 +142,12 @@ def test_seam_has_a_cell_on_it_and_one_just_below_the_top(cfg):
     pts, H = cfg
     assert np.any(pts[:, 1] == 0.0)
     assert np.any(pts[:, 1] == np.nextafter(H, 0.0))
-    assert nearest(pts, H).min() > 0.3
+    # the two seam cells keep clear of every other cell (the rest is the base sheet's own
+    # spacing: a jittered patch may hold closer pairs)
+    for k in (0, 1):
+        d = np.hypot(pts[:, 0] - pts[k, 0], (pts[:, 1] - pts[k, 1] + H / 2) % H - H / 2)
+        d[k] = np.inf
+        assert d.min() > 0.3
 
 
 @PROPERTY
