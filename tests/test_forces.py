@@ -9,16 +9,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from cellsheet import Boundary, Geometry
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
+from cellsheet import Boundary, Geometry
 from cellsheet_rules.forces import (PairPotential, Propulsion, VelocityDamping, pair_force,
                                    pair_force_numpy)
 from cellsheet_rules.kernels import pair_force_sum
 
-from conftest import lattice, make_sim, min_image, tissue_at
+from conftest import PROPERTY, lattice, make_sim, min_image, tissue_at
 
 # Deliberately not the defaults (and not 1 or 0.5), so a hard-coded constant shows up.
 U0, U1, R_A = 37.0, 3.3, 0.9
@@ -155,7 +154,7 @@ def test_pair_potential_equals_hand_sum_over_neighbours():
     assert np.abs(wrong - got).max() > 1e-3 * scale
 
 
-@settings(max_examples=60, deadline=None)
+@PROPERTY
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 40), e=st.integers(0, 300))
 def test_compiled_pair_force_equals_numpy_to_the_last_bit(seed, n, e):
     # includes coincident cells (r = 0), zero and negative areas, and both force branches

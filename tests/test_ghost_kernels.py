@@ -7,13 +7,13 @@ angles) and sparse clouds with lone points and long edges."""
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from cellsheet import Boundary
 from cellsheet.geometry import kernels
 
-from conftest import lattice
+from conftest import PROPERTY, lattice
 from reference_ghosts import _corner_ghosts, _edge_ghosts
 
 
@@ -32,7 +32,7 @@ def alpha_edges(seed: int, kind: str):
     return b, mesh, bnd
 
 
-@settings(max_examples=80, deadline=None)
+@PROPERTY
 @given(seed=st.integers(0, 2**32 - 1), kind=st.sampled_from(["jitter", "bare", "holes", "cloud"]),
        r=st.sampled_from([1.0, 4.0, 7.3]), h=st.sampled_from([0.7, 2.0, 5.0]))
 def test_compiled_ghost_candidates_equal_numpy(seed, kind, r, h):

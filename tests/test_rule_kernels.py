@@ -4,16 +4,18 @@ own test in test_forces.py)."""
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from cellsheet_rules import kernels
 from cellsheet_rules.motility import OUNoise
 
+from conftest import PROPERTY
+
 seeds = st.integers(0, 2**32 - 1)
 
 
-@settings(max_examples=50, deadline=None)
+@PROPERTY
 @given(seed=seeds, n=st.integers(0, 50))
 def test_ou_drift_equals_numpy(seed, n):
     rng = np.random.default_rng(seed)
@@ -26,7 +28,7 @@ def test_ou_drift_equals_numpy(seed, n):
     np.testing.assert_array_equal(kernels.ou_drift(areas, eta, 2.7, 0.13), want)
 
 
-@settings(max_examples=50, deadline=None)
+@PROPERTY
 @given(seed=seeds, n=st.integers(0, 50), dt=st.floats(1e-4, 0.1), tau=st.floats(0.1, 10.0))
 def test_ou_advance_equals_numpy(seed, n, dt, tau):
     rng = np.random.default_rng(seed)
@@ -37,7 +39,7 @@ def test_ou_advance_equals_numpy(seed, n, dt, tau):
     np.testing.assert_array_equal(eta, want)
 
 
-@settings(max_examples=50, deadline=None)
+@PROPERTY
 @given(seed=seeds, n=st.integers(0, 50), x0=st.floats(0.0, 5.0), k=st.floats(0.0, 500.0))
 def test_wall_push_equals_numpy(seed, n, x0, k):
     x = np.random.default_rng(seed).uniform(-3.0, 10.0, n)
