@@ -101,13 +101,8 @@ class Boundary:
         """Points plus their images across the seam within ``margin``; returns
         (extended points, index of the original point for each)."""
         m = self.margin if margin is None else margin
-        h = self.height
-        y = points[:, 1]
-        lo = np.flatnonzero(y < m)
-        hi = np.flatnonzero(y >= h - m)
-        ext = np.concatenate([points, points[lo] + (0.0, h), points[hi] - (0.0, h)])
-        src = np.concatenate([np.arange(len(points)), lo, hi])
-        return ext, src
+        pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
+        return kernels.periodic_images(pts, float(self.height), float(m))
 
     # ---------------------------------------------------------------------------------
     def alpha_edges(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -304,20 +304,12 @@ def _incircle(pts, a, b, c, px, py):
 @njit(cache=True)
 def with_ghosts(points, source, ghosts, height, margin, tris, nbr):
     """The cells' mesh points followed by the ghosts and their images across the seam within
-    ``margin`` (those with y < margin shifted up by ``height``, then those with y >= height -
-    margin shifted down, as ``Boundary.periodic_images``), with each point's cell (-1 for
+    ``margin`` (``periodic_images``), with each point's cell (-1 for
     ghosts) and ghost (-1 for the rest); and the triangles copied into arrays with room for
     the insertion of every ghost. Returns (points, owner, ghost_index, tris, nbr, changed)."""
     k = points.shape[0]
-    g = ghosts.shape[0]
-    lo = 0
-    hi = 0
-    for i in range(g):
-        if ghosts[i, 1] < margin:
-            lo += 1
-        if ghosts[i, 1] >= height - margin:
-            hi += 1
-    total = k + g + lo + hi
+    gext, gsrc = periodic_images(ghosts, height, margin)
+    total = k + gext.shape[0]
     ext = np.empty((total, 2))
     owner = np.full(total, -1, dtype=np.int64)
     ghost_index = np.full(total, -1, dtype=np.int64)
@@ -325,24 +317,10 @@ def with_ghosts(points, source, ghosts, height, margin, tris, nbr):
         ext[i, 0] = points[i, 0]
         ext[i, 1] = points[i, 1]
         owner[i] = source[i]
-    r = k
-    for i in range(g):
-        ext[r, 0] = ghosts[i, 0]
-        ext[r, 1] = ghosts[i, 1]
-        ghost_index[r] = i
-        r += 1
-    for i in range(g):
-        if ghosts[i, 1] < margin:
-            ext[r, 0] = ghosts[i, 0] + 0.0
-            ext[r, 1] = ghosts[i, 1] + height
-            ghost_index[r] = i
-            r += 1
-    for i in range(g):
-        if ghosts[i, 1] >= height - margin:
-            ext[r, 0] = ghosts[i, 0] - 0.0
-            ext[r, 1] = ghosts[i, 1] - height
-            ghost_index[r] = i
-            r += 1
+    for r in range(gext.shape[0]):
+        ext[k + r, 0] = gext[r, 0]
+        ext[k + r, 1] = gext[r, 1]
+        ghost_index[k + r] = gsrc[r]
     m = tris.shape[0]
     out_t = np.empty((m + 2 * (total - k), 3), dtype=np.int64)
     out_n = np.empty_like(out_t)
@@ -641,15 +619,60 @@ def repair(pts, tris, nbr, m, max_flips):
     return flips
 
 
+# -- copies across the seam ---------------------------------------------------------------------
+@njit(cache=True)
+def seam_copies(points, height, margin):
+    """(point, winding) of every copy the strip needs, in this order: each point (winding 0),
+    then the image of each point with y < margin (winding +1, at y + height), then of each
+    with y >= height - margin (winding -1, at y - height), points ascending."""
+    n = points.shape[0]
+    lo = 0
+    hi = 0
+    for i in range(n):
+        lo += points[i, 1] < margin
+        hi += points[i, 1] >= height - margin
+    src = np.empty(n + lo + hi, dtype=np.int64)
+    wind = np.zeros(n + lo + hi, dtype=np.int64)
+    for i in range(n):
+        src[i] = i
+    r = n
+    for w in (1, -1):
+        for i in range(n):
+            if (points[i, 1] < margin) if w == 1 else (points[i, 1] >= height - margin):
+                src[r] = i
+                wind[r] = w
+                r += 1
+    return src, wind
+
+
+@njit(cache=True)
+def periodic_images(points, height, margin):
+    """The points followed by their images across the seam (``seam_copies``): (points
+    (K, 2), the point each row copies)."""
+    src, wind = seam_copies(points, height, margin)
+    ext = np.empty((src.shape[0], 2))
+    for r in range(src.shape[0]):
+        i = src[r]
+        if wind[r] == 0:
+            ext[r, 0] = points[i, 0]
+            ext[r, 1] = points[i, 1]
+        elif wind[r] == 1:  # numpy's points + (0.0, height)
+            ext[r, 0] = points[i, 0] + 0.0
+            ext[r, 1] = points[i, 1] + height
+        else:  # numpy's points - (0.0, height)
+            ext[r, 0] = points[i, 0] - 0.0
+            ext[r, 1] = points[i, 1] - height
+    return ext, src
+
+
 # -- the kept mesh (tracking.py) ----------------------------------------------------------------
 @njit(cache=True)
 def follow_copies(positions, last_y, src, wind, h, margin, inner_lo, inner_hi):
     """Move the tracked copies to the new positions and list the copies the strip lacks.
 
     A cell whose y jumped by more than half the strip height wrapped, and each of its copies
-    absorbs the jump in its winding (a copy of winding w sits at y + w h). The strip needs
-    every cell (winding 0) and, for cells within ``margin`` of the seam, the image across it
-    (+1 below, -1 above); they are listed in that order, cells ascending. Returns (windings,
+    absorbs the jump in its winding (a copy of winding w sits at y + w h). The copies the
+    strip needs are ``seam_copies``; the missing ones are listed in that order. Returns (windings,
     moved copies (K, 2), missing cells, their windings, stale copies (kept but no longer
     needed), the largest |winding|, a copy left the box [inner_lo, inner_hi])."""
     n = positions.shape[0]
@@ -678,28 +701,19 @@ def follow_copies(positions, last_y, src, wind, h, margin, inner_lo, inner_hi):
         widest = max(widest, abs(w))
         if abs(w) <= 1:
             present[s, w + 1] = True
+    need_src, need_wind = seam_copies(positions, h, margin)
     missing = 0
-    needed = n
-    for c in range(n):
-        y = positions[c, 1]
-        missing += not present[c, 1]
-        if y < margin:
-            needed += 1
-            missing += not present[c, 2]
-        if y >= h - margin:
-            needed += 1
-            missing += not present[c, 0]
+    for r in range(need_src.shape[0]):
+        missing += not present[need_src[r], need_wind[r] + 1]
     add_src = np.empty(missing, dtype=np.int64)
     add_wind = np.empty(missing, dtype=np.int64)
     j = 0
-    for w in (0, 1, -1):
-        for c in range(n):
-            y = positions[c, 1]
-            if (w == 0 or (w == 1 and y < margin) or (w == -1 and y >= h - margin)) \
-                    and not present[c, w + 1]:
-                add_src[j] = c
-                add_wind[j] = w
-                j += 1
+    for r in range(need_src.shape[0]):
+        if not present[need_src[r], need_wind[r] + 1]:
+            add_src[j] = need_src[r]
+            add_wind[j] = need_wind[r]
+            j += 1
+    needed = need_src.shape[0]
     stale = k - (needed - missing)
     return new_wind, moved, add_src, add_wind, stale, widest, outside
 

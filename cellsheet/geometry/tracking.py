@@ -58,15 +58,8 @@ class MeshTracker:
         """(cell, winding) of every copy the strip needs: each cell, and its image across the
         seam when it is within the margin (a copy of winding w sits at y + w L_y)."""
         b = self.boundary
-        n = len(positions)
-        y = positions[:, 1]
-        m = b.margin
-        lo = np.flatnonzero(y < m)
-        hi = np.flatnonzero(y >= b.height - m)
-        src = np.concatenate([np.arange(n), lo, hi])
-        wind = np.concatenate([np.zeros(n, np.int64), np.ones(len(lo), np.int64),
-                               np.full(len(hi), -1, np.int64)])
-        return src, wind
+        return kernels.seam_copies(np.ascontiguousarray(positions, dtype=np.float64),
+                                   float(b.height), float(b.margin))
 
     def _copies(self, positions, src, wind):
         out = positions[src].copy()
