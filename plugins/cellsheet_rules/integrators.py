@@ -1,6 +1,12 @@
 """Integrators: exactly one provides ``cellsheet_integrate``.
 
-- ``euler_maruyama``: forward Euler(-Maruyama), as in the paper (first order).
+- ``semi_implicit_euler``: the paper's "Forward-Euler" read as velocity first, then position
+  with the new velocity (symplectic Euler; first order). One tessellation per step, as the
+  paper's workflow. Its stability limit for a lattice mode of frequency ω with damping α₁ is
+  ω²Δt² < 4 − 2α₁Δt (ω² ≲ 4/Δt² = 40 000 hr⁻² at Δt = 0.01 hr), against ω² < α₁/Δt for
+  ``euler_maruyama`` (100 hr⁻² at α₁ = 1 /hr): the reference's reading (docs/model.md).
+- ``euler_maruyama``: forward Euler(-Maruyama), position moved with the old velocity (first
+  order; unstable for the stiff modes of a dense lattice at the paper's Δt).
 - ``stochastic_heun``: Heun's predictor-corrector (explicit trapezoidal rule). The drifts are
   read again at the predicted state, with the Voronoi geometry of the predicted positions.
 
@@ -39,6 +45,28 @@ class EulerMaruyama(Rule):
         tissue.position += tissue.velocity * dt
         tissue.velocity += dv * dt
         tissue.motility += dm * dt
+        return True
+
+
+class SemiImplicitEuler(Rule):
+    """Semi-implicit (symplectic) Euler: the velocity first, then the position with the new
+    velocity; every drift is read at the start of the step (one tessellation per step).
+
+    v += dv dt;  x += v dt  (new v);  m += dm dt   (the OU noise advances in its own rule).
+
+    Damped oscillator x'' = −α₁x' − ω²x: stable for ω²dt² < 4 − 2α₁dt, where forward Euler
+    (``euler_maruyama``) needs ω² < α₁(1 − α₁dt/4)/dt (``cellsheet check`` prints both)."""
+
+    name = "semi_implicit_euler"
+    motility_optional = True  # dm=None: the run does not integrate motility; leave it as is
+
+    @hookimpl
+    def cellsheet_integrate(self, tissue, dv, dm, dt):
+        v = tissue.velocity
+        v += dv * dt
+        tissue.position += v * dt
+        if dm is not None:
+            tissue.motility += dm * dt
         return True
 
 
