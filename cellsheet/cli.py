@@ -120,39 +120,33 @@ def main(argv=None) -> int:
 def _run(args) -> int:
     import signal
 
-    from .errors import Interrupted, SceneError
-    from .io import FrameWriter
-    from .io.checkpoint import Checkpointer, resume
+    from .errors import SceneError
+    from .runner import prepare_run, resume_run
     from .scene import load_scene
-    from .scheduler import Simulation
 
-    if args.resume:
-        if args.scene or args.set or args.seed is not None or args.output:
+    if args.resume is not None:
+        if args.scene or args.set or args.seed is not None or args.output is not None:
             raise SceneError("--resume takes the scene, seed and output from the file; "
                              "give only --resume OUT.h5 [--steps N]")
-        sim, writer = resume(args.resume, steps=args.steps)
-        scene, out = sim.scene, str(writer.path)
+        run = resume_run(args.resume, steps=args.steps)
     else:
         if not args.scene:
             raise SceneError("give a scene file (or --resume OUT.h5)")
+        if args.output is not None and not args.output.strip():
+            raise SceneError("-o/--output is empty: give the HDF5 file to write")
         overrides = list(args.set)
         if args.steps is not None:
             if args.steps < 0:
                 raise SceneError("--steps must be >= 0")
             overrides.append(f"run.steps={args.steps}")
         if args.seed is not None:
-            if args.seed < 0:
-                raise SceneError("--seed must be >= 0")
+            if not 0 <= args.seed < 2**63:
+                raise SceneError(f"--seed must be in [0, 2^63), got {args.seed}")
             overrides.append(f"run.seed={args.seed}")
         scene = load_scene(args.scene, overrides)
-        out = args.output or scene.output.path
-        observers = []
-        writer = None
-        if out:
-            writer = FrameWriter(out, scene.output.every, overwrite=args.overwrite,
-                                 vertices=scene.output.vertices)
-            observers += [writer, Checkpointer(writer, scene.output.checkpoint_every)]
-        sim = Simulation(scene, observers=observers)
+        run = prepare_run(scene, output=args.output or scene.output.path or False,
+                          overwrite=args.overwrite)
+    sim = run.sim
     sim.profiling = args.profile
 
     def request_stop(signum, frame):
@@ -160,37 +154,21 @@ def _run(args) -> int:
 
     previous = {sig: signal.signal(sig, request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     progress = not args.quiet and sys.stderr.isatty()
-    first_step = sim.step_index
-    start = time.perf_counter()
     try:
-        with sim:
-            try:
-                sim.run(max(scene.run.steps - sim.step_index, 0), progress=progress)
-            except Interrupted:
-                if writer is not None and writer.checkpointer is not None:
-                    writer.checkpointer.write(sim)
-                    raise Interrupted(sim.stop_requested, sim.step_index).with_hint(
-                        f"checkpoint written; continue with: cellsheet run --resume {out}")
-                raise
+        summary = run.execute(progress=progress, figure=None if not args.no_figure else False)
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-    wall = time.perf_counter() - start
-    png = None
-    if out and scene.output.figure and not args.no_figure:
-        from .plotting import simulation_png
-
-        png = simulation_png(sim, Path(out).with_suffix(".png"))
     if not args.quiet:
-        steps = sim.step_index - first_step
-        print(f"{steps} steps to t = {sim.time:.2f} hr, {len(sim.tissue)} cells, "
+        wall, steps = summary.seconds, summary.steps
+        print(f"{steps} steps to t = {summary.time:.2f} hr, {summary.cells} cells, "
               f"{wall:.1f} s ({wall / max(steps, 1) * 1e3:.2f} ms/step)")
-        if writer is not None:
-            print(f"frames: {writer.path}")
-        if png is not None:
-            print(f"figure: {png}")
+        if summary.output is not None:
+            print(f"frames: {summary.output}")
+        if summary.figure is not None:
+            print(f"figure: {summary.figure}")
     if args.profile:
-        print(sim.profile_report(max(sim.step_index - first_step, 0) or None))
+        print(sim.profile_report(summary.steps or None))
     return 0
 
 
@@ -208,12 +186,18 @@ def _ensemble(args) -> int:
     plan = plan_ensemble(args.scene, args.output, runs=args.runs, sweeps=args.sweep,
                          overrides=args.set, steps=args.steps)
     if args.dry_run:
-        from .ensemble import inspect_run
+        from .ensemble import INDEX, inspect_run, read_index
 
+        listed = set()
+        if (plan.out / INDEX).exists():
+            try:
+                listed = {r["file"] for r in read_index(plan.out).get("runs", [])}
+            except (CellsheetError, AttributeError, KeyError, TypeError):
+                listed = set()
         for c in plan.conditions:
             print(f"condition {c.index}: {c.label}" + (f"  ({' '.join(c.set)})" if c.set else ""))
         for t in plan.tasks:
-            state = "redo" if args.overwrite else inspect_run(plan, t)
+            state = "redo" if args.overwrite else inspect_run(plan, t, ours=t.file in listed)
             print(f"  {t.file}  condition {t.condition}  run {t.run}  seed {t.seed}  {state}")
         return 0
     import signal

@@ -177,25 +177,40 @@ def planned_scene(plan: Plan, task: Task) -> dict:
     return tomllib.loads(scene_to_toml(load_scene(plan.scene, task.overrides)))
 
 
-def inspect_run(plan: Plan, task: Task, scene: dict | None = None) -> str:
+def inspect_run(plan: Plan, task: Task, scene: dict | None = None, *, ours: bool = False
+                ) -> str:
     """``"new"`` (no file), ``"done"`` (the file holds the last step), ``"resume"`` (partial,
-    with a checkpoint), ``"redo"`` (partial without checkpoint, or unreadable). A file of a
-    different run (other scene or seed) is an ``OutputError``."""
+    with a trustworthy checkpoint), ``"redo"`` (partial without one). A file this ensemble
+    did not write (another run, or not a cellsheet file at all, unless ``ours``: the
+    ensemble's index lists it as unfinished) is an ``OutputError``, as is a file whose
+    writer is still running."""
     import h5py
 
-    from .io.checkpoint import read_checkpoint
+    from .io.checkpoint import TornCheckpoint, read_checkpoint
+    from .io.lock import FileLock
 
     path = plan.path(task)
     if not path.exists():
         return "new"
+    if not path.is_file():
+        raise OutputError(f"{path} is not a file; remove it or use another -o DIR")
+    with FileLock(path):  # refuses a file that a live writer holds
+        pass
+    foreign = OutputError(f"{path} was not written by this ensemble (not a cellsheet output "
+                          "file); move it away, or use --overwrite to replace it")
     try:
         with h5py.File(path, "r", libver="latest", swmr=True) as h5:
             stored = tomllib.loads(h5.attrs["scene"])
             seed = int(h5.attrs["seed"])
             steps = h5["frames/step"][:]
-            state = read_checkpoint(h5)
-    except (OSError, KeyError, ValueError, tomllib.TOMLDecodeError):
-        return "redo"
+            try:
+                state = read_checkpoint(h5)
+            except TornCheckpoint:
+                state = None
+    except (OSError, KeyError, ValueError, TypeError, tomllib.TOMLDecodeError):
+        if ours:
+            return "redo"
+        raise foreign from None
     scene = planned_scene(plan, task) if scene is None else scene
     if seed != task.seed or _comparable(stored) != _comparable(scene):
         raise OutputError(f"{path} holds a different run than this ensemble (scene or seed "
@@ -210,10 +225,8 @@ def inspect_run(plan: Plan, task: Task, scene: dict | None = None) -> str:
 # -- one task (runs on a worker) ---------------------------------------------------------------
 def run_task(spec: dict) -> dict:
     """Run (or continue) one run of an ensemble; never raises for a failed run."""
-    from .io import FrameWriter
-    from .io.checkpoint import Checkpointer, resume
+    from .runner import prepare_run, resume_run
     from .scene import load_scene
-    from .scheduler import Simulation
 
     start = time.perf_counter()
     path = Path(spec["path"])
@@ -221,16 +234,12 @@ def run_task(spec: dict) -> dict:
            "worker": f"{os.uname().nodename}:{os.getpid()}"}
     try:
         if spec["mode"] == "resume":
-            sim, writer = resume(path, steps=spec["steps"])
+            run = resume_run(path, steps=spec["steps"])
         else:
             scene = load_scene(spec["scene"], spec["overrides"])
-            writer = FrameWriter(path, scene.output.every, overwrite=True,
-                                 vertices=scene.output.vertices)
-            sim = Simulation(scene, observers=[writer,
-                                               Checkpointer(writer, scene.output.checkpoint_every)])
-        with sim:
-            sim.run(max(spec["steps"] - sim.step_index, 0))
-        out.update(status="done", step=sim.step_index, cells=len(sim.tissue))
+            run = prepare_run(scene, output=path, overwrite=True)
+        summary = run.execute(figure=False)
+        out.update(status="done", step=summary.step, cells=summary.cells)
     except CellsheetError as exc:
         out["error"] = str(exc)
     except Exception as exc:  # a bug: reported in the index, the ensemble goes on
@@ -341,7 +350,8 @@ def run_ensemble(plan: Plan, *, client=None, scheduler: str | None = None,
             previous = {}
     status, todo = {}, []
     for task in plan.tasks:
-        state = "redo" if overwrite and plan.path(task).exists() else inspect_run(plan, task)
+        state = "redo" if overwrite and plan.path(task).exists() else \
+            inspect_run(plan, task, ours=task.file in previous)
         if state == "done":
             old = previous.get(task.file, {})
             keep = old.get("status") == "done" and old.get("seed") == task.seed

@@ -80,6 +80,7 @@ def test_resume_from_an_older_checkpoint_drops_later_frames(tmp_path):
     sim = cellsheet.Simulation(scene, observers=[writer, Checkpointer(writer, 25)])
     sim.run()  # frames to step 70, checkpoint at 50; then "crash": no finish, no final checkpoint
     writer.file.close()
+    writer.release()  # what the end of the process does to its lock
     with h5py.File(cut, "r") as f:
         assert list(f["frames/step"][:]) == [0, 10, 20, 30, 40, 50, 60, 70]
     sim, _ = resume(cut, steps=120)

@@ -205,13 +205,14 @@ def test_partial_files_are_resumed_from_their_checkpoint_or_redone(threads, tmp_
     sim = Simulation(scene, observers=[writer, Checkpointer(writer, 30)])
     sim.run(45)
     writer.file.close()  # no cellsheet_finish: as after SIGKILL
+    writer.release()
     assert inspect_run(plan, task) == "resume"
     result = run_ensemble(plan, client=threads)
     assert result.status[task.file].get("resumed") is True
     assert_same_file(plan.path(task), full.path(task))
     # without a checkpoint, a partial file is run again from the start
     with h5py.File(plan.path(task), "a") as f:
-        f["checkpoint/meta"][0] = ""
+        f["checkpoint/current"][...] = [-1, 0]
         for name in ("step", "time", "offset", "count"):
             f["frames/" + name].resize(1, axis=0)
     assert inspect_run(plan, task) == "redo"

@@ -8,6 +8,7 @@ file can be read while it is written.
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 from pathlib import Path
@@ -18,6 +19,30 @@ import numpy as np
 
 from ..errors import OutputError
 from ..hooks import Rule, hookimpl
+from .lock import FileLock
+
+
+def check_output_path(path) -> Path:
+    """``path`` as an output file's path, or a one-line ``OutputError``."""
+    if path is None or str(path).strip() == "":
+        raise OutputError("the output path is empty")
+    p = Path(path)
+    if p.suffix.lower() == ".png":
+        raise OutputError(f"output {p} ends in .png: give the HDF5 file (e.g. "
+                          f"{p.with_suffix('.h5')}); its figure is written beside it")
+    if p.is_dir():
+        raise OutputError(f"output {p} is a directory; give a file name")
+    if len(p.name.encode()) > 250:
+        raise OutputError(f"output file name is too long ({len(p.name.encode())} bytes; "
+                          "at most 250)")
+    return p
+
+
+def figure_path(path) -> Path:
+    """Where the PNG of the output ``path`` goes: beside it, never onto it."""
+    p = Path(path)
+    png = p.with_suffix(".png")
+    return png if png != p else p.with_name(p.name + ".png")
 
 CELL_FIELDS = {  # name -> (trailing shape, dtype)
     "id": ((), np.int64),
@@ -39,9 +64,10 @@ class FrameWriter(Rule):
     reads = frozenset({"position", "velocity", "motility", "parent"})  # every frame stores them
 
     def __init__(self, path, every: int, *, overwrite: bool = False, vertices: bool = False,
-                 append_after: int | None = None, scene_text: str | None = None):
+                 append_after: int | None = None, scene_text: str | None = None,
+                 lock: "FileLock | bool" = True):
         super().__init__()
-        self.path = Path(path)
+        self.path = check_output_path(path)
         self.every = int(every)
         self.overwrite = overwrite
         self.store_vertices = vertices
@@ -50,10 +76,46 @@ class FrameWriter(Rule):
             self.needs = self.needs | {"polygons"}
         self.file: h5py.File | None = None
         self._last_step = -1
-        if append_after is not None:
-            self._reopen(int(append_after), scene_text)
-        elif self.path.exists() and not overwrite:
-            raise OutputError(f"output file exists: {self.path} (use --overwrite to replace it)")
+        self.broken: str | None = None  # why the file can no longer be written
+        # one writer per file: the lock comes before anything touches the file
+        if isinstance(lock, FileLock):
+            self.lock = lock
+        else:
+            self.lock = FileLock(self.path).acquire() if lock else None
+        try:
+            if append_after is not None:
+                self.guarded(self._reopen, int(append_after), scene_text)
+            elif self.path.exists() and not overwrite:
+                raise OutputError(f"output file exists: {self.path} (use --overwrite to "
+                                  "replace it)")
+        except BaseException:
+            self.release()
+            raise
+
+    def release(self) -> None:
+        """Give up the file's lock (the file stays as written)."""
+        if self.lock is not None:
+            self.lock.release()
+
+    def guarded(self, fn, *args):
+        """``fn(*args)`` on the open file; a failed write (disk full, file-size limit, I/O
+        error) becomes one ``OutputError`` naming the step, and the file is not touched again:
+        every frame flushed before stays readable, and ``--resume`` continues from the last
+        checkpoint once there is space."""
+        if self.broken:
+            raise OutputError(self.broken)
+        try:
+            return fn(*args)
+        except (OSError, RuntimeError) as exc:
+            reason = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
+            if getattr(exc, "errno", None) in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT) or \
+                    "space" in str(exc).lower() or "too large" in str(exc).lower():
+                reason = "the disk is full or the file-size limit is reached"
+            self.broken = (f"cannot write {self.path} after step {self._last_step}: {reason}; "
+                           f"the frames flushed before are kept (continue with "
+                           f"cellsheet run --resume {self.path} once there is space)")
+            self.file = None  # never flushed or closed again: HDF5's state is unknown
+            raise OutputError(self.broken) from None
 
     def _reopen(self, step: int, scene_text: str | None = None) -> None:
         """Continue an existing file: drop every frame stored after ``step``; ``scene_text``
@@ -102,16 +164,18 @@ class FrameWriter(Rule):
         from .. import __version__
         from ..scene import scene_to_toml
 
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
             f = h5py.File(self.path, "w", libver="latest")
         except OSError as exc:
-            raise OutputError(f"cannot write {self.path}: {exc}") from None
+            raise OutputError(f"cannot write {self.path}: "
+                              f"{getattr(exc, 'strerror', None) or exc}") from None
         f.attrs["scene"] = scene_to_toml(sim.scene)
         f.attrs["seed"] = sim.seed
         f.attrs["cellsheet_version"] = __version__
         f.attrs["plugins"] = json.dumps(sim.rule_versions(), sort_keys=True)
         f.attrs["dt"] = sim.dt
+        f.attrs["every"] = self.every
         f.attrs["height"] = sim.boundary.height
         f.attrs["x_min"] = sim.boundary.x_min
         f.attrs["base_dir"] = str(Path(sim.scene.base_dir).resolve())
@@ -147,7 +211,12 @@ class FrameWriter(Rule):
         if sim.step_index == self._last_step:
             return
         if self.file is None:
-            self._open(sim)
+            if self.broken:
+                raise OutputError(self.broken)
+            self.guarded(self._open, sim)
+        self.guarded(self._write_frame, sim, tissue, geometry)
+
+    def _write_frame(self, sim, tissue, geometry) -> None:
         f = self.file
         rows = f["cells/id"].shape[0]
         self._append(f["frames/step"], [sim.step_index])
@@ -169,12 +238,19 @@ class FrameWriter(Rule):
 
     @hookimpl
     def cellsheet_finish(self, sim):
-        if self.file is not None:
-            if self.checkpointer is not None:  # a finished run can be extended with --resume
-                self.checkpointer.write(sim)
-            self.file.flush()
-            self.file.close()
-            self.file = None
+        try:
+            if self.file is not None:
+                if self.checkpointer is not None:  # a finished run can be extended
+                    self.checkpointer.write(sim)
+                self.guarded(self._close)
+        finally:
+            self.release()
+
+    def _close(self) -> None:
+        f, self.file = self.file, None
+        if f is not None:
+            f.flush()
+            f.close()
 
 
 @attrs.frozen
