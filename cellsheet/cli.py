@@ -101,6 +101,11 @@ def main(argv=None) -> int:
             return _accuracy(args)
     except CellsheetError as exc:
         print(f"cellsheet: error: {exc}", file=sys.stderr)
+        if getattr(exc, "abandon_process", False):
+            # a write to an HDF5 file failed: end now, without the library retrying it at exit
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(exc.exit_code)
         return exc.exit_code
     except BrokenPipeError:  # output piped into `head` and the like: not an error
         sys.stdout = open(os.devnull, "w")

@@ -63,6 +63,17 @@ def create_checkpoint_group(h5: h5py.File, sim) -> None:
     grp.create_dataset("current", data=np.array([-1, 0], dtype=np.int64))
 
 
+def spare_slot_bytes(h5: h5py.File, sim) -> int:
+    """Bytes the next checkpoint can add to the file: the chunks its slot must grow by."""
+    from .space import chunk_growth
+
+    grp = h5["checkpoint"]
+    slot = grp[SLOTS[0] if int(grp["current"][0]) != 0 else SLOTS[1]]
+    n = len(sim.tissue)
+    return 4096 + sum(chunk_growth(slot[name], max(n - slot[name].shape[0], 0))
+                      for name in sim.tissue.columns if name in slot)
+
+
 def _digest(header: np.ndarray, rng: bytes, tissue: dict) -> np.ndarray:
     h = hashlib.sha256()
     h.update(np.ascontiguousarray(header, dtype=np.int64).tobytes())
@@ -227,6 +238,7 @@ class Checkpointer(Rule):
 
     def write(self, sim) -> None:
         if self.writer.file is not None:
+            self.writer.ensure_space(spare_slot_bytes(self.writer.file, sim), sim.step_index)
             self.writer.guarded(write_checkpoint, self.writer.file, sim)
 
     @hookimpl(trylast=True)  # after the frame of the same step is written

@@ -20,6 +20,7 @@ import numpy as np
 from ..errors import OutputError
 from ..hooks import Rule, hookimpl
 from .lock import FileLock
+from .space import abandon, chunk_growth, held_stderr, lack_of_space
 
 
 def check_output_path(path) -> Path:
@@ -105,7 +106,8 @@ class FrameWriter(Rule):
         if self.broken:
             raise OutputError(self.broken)
         try:
-            return fn(*args)
+            with held_stderr():  # HDF5's own report of a failure is replaced by one line
+                return fn(*args)
         except (OSError, RuntimeError) as exc:
             reason = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
             if getattr(exc, "errno", None) in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT) or \
@@ -114,8 +116,42 @@ class FrameWriter(Rule):
             self.broken = (f"cannot write {self.path} after step {self._last_step}: {reason}; "
                            f"the frames flushed before are kept (continue with "
                            f"cellsheet run --resume {self.path} once there is space)")
-            self.file = None  # never flushed or closed again: HDF5's state is unknown
-            raise OutputError(self.broken) from None
+            abandon(self.file)  # HDF5's state is unknown: never flushed or closed again
+            self.file = None
+            err = OutputError(self.broken)
+            err.abandon_process = True  # the CLI ends the process at once (cli.main)
+            raise err from None
+
+    def ensure_space(self, nbytes: int, step: int) -> None:
+        """Stop cleanly, before writing, when ``nbytes`` more would not fit on the disk or
+        under the file-size limit: the file is closed normally, every frame and checkpoint
+        before stays intact (``cellsheet.io.space``)."""
+        if self.file is None:
+            return
+        reason = lack_of_space(self.path, nbytes)
+        if reason is None:
+            return
+        self.broken = (f"cannot write {self.path} at step {step}: {reason}; every frame and "
+                       f"checkpoint before is kept (continue with cellsheet run --resume "
+                       f"{self.path} once there is space)")
+        f, self.file = self.file, None
+        try:
+            f.flush()
+            f.close()
+        except (OSError, RuntimeError):
+            pass
+        raise OutputError(self.broken)
+
+    def frame_bytes(self, n: int) -> int:
+        """Bytes the next frame of ``n`` cells can add to the file: the chunks it starts."""
+        f = self.file
+        total = sum(chunk_growth(f["cells/" + name], n) for name in CELL_FIELDS)
+        total += sum(chunk_growth(f["frames/" + name], 1) for name in FRAME_FIELDS)
+        if "vertices" in f:
+            total += chunk_growth(f["cells/vertex_count"], n)
+            total += chunk_growth(f["frames/vertex_offset"], 1)
+            total += chunk_growth(f["vertices"], 12 * n)  # at most ~12 vertices a cell
+        return total
 
     def _reopen(self, step: int, scene_text: str | None = None) -> None:
         """Continue an existing file: drop every frame stored after ``step``; ``scene_text``
@@ -214,6 +250,7 @@ class FrameWriter(Rule):
             if self.broken:
                 raise OutputError(self.broken)
             self.guarded(self._open, sim)
+        self.ensure_space(self.frame_bytes(len(tissue)), sim.step_index)
         self.guarded(self._write_frame, sim, tissue, geometry)
 
     def _write_frame(self, sim, tissue, geometry) -> None:
