@@ -49,8 +49,9 @@ import numpy as np
 from .errors import NumericalInstabilityError, SceneError
 
 DT_LADDER = (0.04, 0.02, 0.01, 0.005, 0.0025, 0.00125)  # hr, halving
-INTEGRATORS = ("euler_maruyama", "stochastic_heun")
-THEORETICAL_ORDER = {"euler_maruyama": 1.0, "stochastic_heun": 2.0}  # deterministic
+INTEGRATORS = ("euler_maruyama", "stochastic_heun", "semi_implicit_euler")
+THEORETICAL_ORDER = {"euler_maruyama": 1.0, "stochastic_heun": 2.0,
+                     "semi_implicit_euler": 1.0}  # deterministic
 REFERENCE_INTEGRATOR = "stochastic_heun"
 DETERMINISTIC_REFINEMENT = 4  # the deterministic reference runs at min(dt) / 4
 DEFAULT_HORIZON = 1.0  # hr
@@ -606,7 +607,8 @@ def write_png(study: Study, path) -> Path:
                 r = table[i]
                 text = f"{r['value']:g}" if isinstance(r["value"], float) else str(r["value"])
                 ax.annotate(text.replace("euler_maruyama", "EM").replace("stochastic_heun",
-                                                                          "Heun"),
+                                                                          "Heun")
+                            .replace("semi_implicit_euler", "SIE"),
                             (xs[i], ys[i]), textcoords="offset points", xytext=(4, 3),
                             fontsize=7, color=cmap(k % 10))
             if not ykey:  # hollow where some observable's interval excludes 0

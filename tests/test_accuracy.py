@@ -31,7 +31,8 @@ def study(tmp_path_factory):
     return s, out
 
 
-@pytest.mark.parametrize("integrator", ["euler_maruyama", "stochastic_heun"])
+@pytest.mark.parametrize("integrator", ["euler_maruyama", "stochastic_heun",
+                                        "semi_implicit_euler"])
 def test_fitted_deterministic_order_is_the_theoretical_one(study, integrator):
     s, _ = study
     order = s.orders[integrator]
@@ -58,7 +59,7 @@ def test_csv_has_one_row_per_knob_value_and_every_column(study):
         rows = list(csv.reader(fh))
     assert tuple(rows[0]) == tuple(CSV_COLUMNS)
     body = [dict(zip(rows[0], r)) for r in rows[1:]]
-    assert len(body) == 4 * 2 + 2
+    assert len(body) == 4 * 3 + 2  # four dt for each of three integrators, two spacings
     assert [r["knob"] for r in body].count("boundary.ghost_spacing") == 2
     for r in body:
         assert r["status"] == "ok"
@@ -128,12 +129,14 @@ def test_cli_writes_the_study(tmp_path, capsys):
         rows = list(csv.DictReader(fh))
     assert [(r["knob"], r["value"], r["integrator"]) for r in rows] == [
         ("dt", "0.02", "euler_maruyama"), ("dt", "0.02", "stochastic_heun"),
+        ("dt", "0.02", "semi_implicit_euler"),
         ("dt", "0.01", "euler_maruyama"), ("dt", "0.01", "stochastic_heun"),
+        ("dt", "0.01", "semi_implicit_euler"),
         ("boundary.tessellation", "track", "stochastic_heun"),
         ("boundary.tessellation", "insert", "stochastic_heun"),
         ("boundary.tessellation", "rebuild", "stochastic_heun")]
     # the three ways of refreshing the tessellation give the same tessellation
-    assert len({r["strong_error"] for r in rows[4:]}) == 1
+    assert len({r["strong_error"] for r in rows[6:]}) == 1
     assert (out / "accuracy.png").exists()
 
 

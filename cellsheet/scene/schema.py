@@ -23,6 +23,10 @@ class RunConfig:
                                       "far as two half steps (recursively)")
     max_halvings: int = param(6, min=0, max=30,
                               doc="adaptive: how many times a step may be halved")
+    stability_check: str = param("warn", choices=("warn", "off", "error"),
+                                 doc="cellsheet run: warn (one line on stderr) or stop when the "
+                                     "integrator amplifies a lattice or wall mode at this dt "
+                                     "(cellsheet check), or check nothing")
 
 
 @attrs.frozen

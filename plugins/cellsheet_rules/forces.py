@@ -23,6 +23,7 @@ class VelocityDamping(Rule):
 
     name = "velocity_damping"
     reads = frozenset({"velocity"})
+    lattice_pair_force = None  # no force between cells (cellsheet check: docs/plugins.md)
 
     @attrs.frozen
     class Params:
@@ -38,6 +39,7 @@ class Propulsion(Rule):
     """κ m: the motility vector drives the velocity. κ = 0 is the paper's ablation."""
 
     name = "propulsion"
+    lattice_pair_force = None  # no force between cells (cellsheet check: docs/plugins.md)
 
     @attrs.frozen
     class Params:
@@ -80,6 +82,13 @@ class PairPotential(Rule):
                            doc="gap r_a between the repulsive scale a(A) and the onset of "
                                "attraction", source="chosen (see docs/parameters.md)")
 
+    def lattice_pair_force(self, r, area):
+        """For ``cellsheet check``: the radial force (positive = push) on a cell of Voronoi
+        area ``area`` from a neighbour at distance ``r``."""
+        p = self.params
+        return pair_force(np.asarray(r, dtype=np.float64),
+                          np.sqrt(np.asarray(area, dtype=np.float64) / np.pi), p.U0, p.U1, p.r_a)
+
     @hookimpl
     def cellsheet_velocity_drift(self, tissue, geometry):
         nb = geometry.neighbours
@@ -105,6 +114,7 @@ class Wall(Rule):
     name = "wall"
     # the motility damping is an in-place update of motility, inside its own equation
     reads = frozenset({"position"})
+    lattice_pair_force = None  # no force between cells (cellsheet check: docs/plugins.md)
 
     @attrs.frozen
     class Params:
@@ -113,6 +123,10 @@ class Wall(Rule):
         x0: float = param(2.0, unit="µm", min=0.0, doc="range of the wall x₀",
                           source="paper: x₀ = 2 µm")
         damp_motility: bool = param(True, doc="apply the paper's motility damping near the wall")
+
+    def wall_stiffness(self) -> float:
+        """For ``cellsheet check``: ω² (1/hr²) of a cell held by the wall, 2k."""
+        return 2.0 * self.params.k
 
     @hookimpl
     def cellsheet_velocity_drift(self, sim, tissue):

@@ -36,9 +36,16 @@ from cellsheet.hooks import Rule, hookimpl
 class EulerMaruyama(Rule):
     """Forward Euler(-Maruyama), as in the paper: every drift is read at the start of the step.
 
-    x += v dt;  v += dv dt;  m += dm dt   (the OU noise advances in its own rule)."""
+    x += v dt;  v += dv dt;  m += dm dt   (the OU noise advances in its own rule).
+
+    Damped oscillator x'' = −α₁x' − ω²x: stable for ω² < α₁/dt."""
 
     name = "euler_maruyama"
+
+    @staticmethod
+    def oscillator_step(alpha, omega2, dt):
+        """For ``cellsheet check``: the map (x, v) → (x', v') of one step of x'' = −αx' − ω²x."""
+        return np.array([[1.0, dt], [-omega2 * dt, 1.0 - alpha * dt]])
 
     @hookimpl
     def cellsheet_integrate(self, tissue, dv, dm, dt):
@@ -55,10 +62,16 @@ class SemiImplicitEuler(Rule):
     v += dv dt;  x += v dt  (new v);  m += dm dt   (the OU noise advances in its own rule).
 
     Damped oscillator x'' = −α₁x' − ω²x: stable for ω²dt² < 4 − 2α₁dt, where forward Euler
-    (``euler_maruyama``) needs ω² < α₁(1 − α₁dt/4)/dt (``cellsheet check`` prints both)."""
+    (``euler_maruyama``) needs ω² < α₁/dt (``cellsheet check`` prints both)."""
 
     name = "semi_implicit_euler"
     motility_optional = True  # dm=None: the run does not integrate motility; leave it as is
+
+    @staticmethod
+    def oscillator_step(alpha, omega2, dt):
+        """For ``cellsheet check``: the map (x, v) → (x', v') of one step of x'' = −αx' − ω²x."""
+        damp = 1.0 - alpha * dt
+        return np.array([[1.0 - omega2 * dt * dt, dt * damp], [-omega2 * dt, damp]])
 
     @hookimpl
     def cellsheet_integrate(self, tissue, dv, dm, dt):
@@ -83,6 +96,13 @@ class StochasticHeun(Rule):
 
     name = "stochastic_heun"
     motility_optional = True  # dm=None: the run does not integrate motility; leave it as is
+
+    @staticmethod
+    def oscillator_step(alpha, omega2, dt):
+        """For ``cellsheet check``: the map (x, v) → (x', v') of one step of x'' = −αx' − ω²x,
+        I + dt A + dt² A²/2 with A = [[0, 1], [−ω², −α]]."""
+        a = np.array([[0.0, 1.0], [-omega2, -alpha]])
+        return np.eye(2) + dt * a + 0.5 * dt * dt * (a @ a)
 
     @hookimpl
     def cellsheet_integrate(self, sim, tissue, dv, dm, dt):
