@@ -145,6 +145,8 @@ def test_profiles_of_a_known_configuration():
         hexatic = np.array([1.0, 0.5, 0.2, 0.4, 0.9])
         charge = np.array([0, 1, -1, 2, 0])
         speed = np.array([1.0, 2.0, 3.0, 5.0, 4.0])
+        motility = np.column_stack([[3.0, 0.0, 0.0, 0.0, 1.0], [4.0, 1.0, 0.0, 2.0, 0.0]])
+        ghost_contact = np.array([True, False, False, True, False])  # the outermost cells
 
     p = profiles(Stub())
     np.testing.assert_array_equal(p.count, [2, 0, 0, 0, 0, 1, 0, 0, 0, 2])
@@ -155,6 +157,10 @@ def test_profiles_of_a_known_configuration():
     np.testing.assert_array_equal(p.n_minus[[0, 9]], [0, 1])
     assert p.p_plus[0] == 0.5 and p.p_minus[9] == 0.5 and p.p_plus[5] == 0.0
     assert p.speed[9] == 4.0
+    # without the ghost-bordered cells: bin 0 keeps cell 1 (s = 1), bin 9 keeps cell 2 (s = -1)
+    np.testing.assert_array_equal(p.inner_count[[0, 9]], [1, 1])
+    assert p.inner_p_plus[0] == 1.0 and p.inner_p_minus[9] == 1.0 and p.inner_p_plus[9] == 0.0
+    assert p.motility[0] == pytest.approx(3.0) and p.motility[9] == pytest.approx(1.0)
     np.testing.assert_allclose(p.x, np.arange(10) / 10 + 0.05)
 
 
@@ -242,3 +248,21 @@ def test_common_times_and_histograms():
     edges, h = histogram_stats([[0.5, 0.5, 1.5, 1.5], [0.5, 1.5, 1.5, 1.5]], [0, 1, 2])
     np.testing.assert_allclose(h.mean, [0.375, 0.625])
     np.testing.assert_allclose(h.std, [np.std([0.5, 0.25], ddof=1)] * 2)
+
+
+def test_ghost_contact_marks_the_outermost_columns():
+    """On a perfect hexagonal sheet only the first and last columns touch ghosts (rear and
+    front); the interior columns do not."""
+    from pathlib import Path
+
+    import cellsheet
+
+    scene = cellsheet.load_scene(Path(__file__).parent.parent / "examples" / "hexanematic.toml",
+                                 ["initial.columns=10", "initial.rows=10", "initial.jitter=0",
+                                  'output.path=""'])
+    sim = cellsheet.Simulation(scene)
+    x = sim.tissue.position[:, 0]
+    touches = sim.geometry.ghost_contact
+    outer = np.isclose(x, x.min()) | np.isclose(x, x.max())
+    np.testing.assert_array_equal(touches, outer)
+    assert touches.sum() == 20

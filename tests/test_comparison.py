@@ -120,26 +120,37 @@ def test_births_from_consecutive_frames():
 
 
 # -- the table from hand-made conditions ---------------------------------------------------
-def _profiles(area, hexatic, defects):
+def _profiles(area, hexatic, defects, inner=None, growth=1.0):
     n = np.full(10, 100)
+    inner = defects if inner is None else inner
     return Profiles(x=bin_centres(), count=n, area=np.asarray(area, float),
-                    hexatic=np.asarray(hexatic, float), n_plus=(n * defects).astype(int),
-                    n_minus=np.zeros(10, int), p_plus=np.asarray(defects, float),
-                    p_minus=np.zeros(10), speed=np.ones(10))
+                    hexatic=np.asarray(hexatic, float),
+                    n_plus=(n * defects * growth).astype(int), n_minus=np.zeros(10, int),
+                    p_plus=np.asarray(defects, float), p_minus=np.zeros(10), speed=np.ones(10),
+                    inner_count=n, inner_p_plus=np.asarray(inner, float),
+                    inner_p_minus=np.zeros(10), motility=np.ones(10))
 
 
 def _run(seed, *, speed, border_slope, n_end, bulk_speed, area_scale=1.0, birth_x=62.0,
-         area=AREA):
+         area=AREA, bulk_vx=None, peripheral_speed=4.0, hexatic=None):
     t = np.arange(0.0, 101.0)
     v = np.full(t.shape, speed)
     v[5] = 1.5 * speed  # an early peak at 5 hr
     series = SimpleNamespace(time=t, mean_speed=v, border=100 + border_slope * t,
                              n_cells=np.linspace(1520, n_end, len(t)),
                              mean_area=np.full(t.shape, 7.1), bulk_speed=np.full(t.shape,
-                                                                                 bulk_speed))
-    hexa = [0.3, 0.8, 0.9, 0.85, 0.8, 0.7, 0.65, 0.6, 0.5, 0.4]
+                                                                                 bulk_speed),
+                             bulk_vx=np.full(t.shape, bulk_speed / 2 if bulk_vx is None
+                                             else bulk_vx),
+                             peripheral_speed=np.full(t.shape, peripheral_speed),
+                             bulk_motility=np.full(t.shape, 2.0),
+                             peripheral_motility=np.full(t.shape, 2.4))
+    hexa = [0.3, 0.8, 0.9, 0.85, 0.8, 0.7, 0.65, 0.6, 0.5, 0.4] if hexatic is None else hexatic
     defects = np.array([0.5, 0.1, 0.1, 0.1, 0.1, 0.12, 0.14, 0.16, 0.2, 0.2])
-    prof = {tt: _profiles(area * area_scale, hexa, defects) for tt in (20.0, 60.0, 100.0)}
+    # the front bin without its ghost-bordered row: 0.15; defects grow 1.5x from 20 to 100 hr
+    inner = np.r_[defects[:9], 0.15]
+    prof = {tt: _profiles(area * area_scale, hexa, defects, inner, 1.0 + (tt - 20.0) / 160.0)
+            for tt in (20.0, 60.0, 100.0)}
     angle = np.r_[np.linspace(-90, 90, 40, endpoint=False), np.zeros(5), np.full(5, 10.0)]
     peripheral = np.r_[np.zeros(40, bool), np.ones(10, bool)]
     magnitude = np.where(peripheral, 4.0, 1.0)
@@ -152,8 +163,8 @@ def _run(seed, *, speed, border_slope, n_end, bulk_speed, area_scale=1.0, birth_
                            births=births(frames))
 
 
-def _scene(R_d=5.2, beta=0.16, kappa=1.0):
-    return {"run": {"seed": 1, "steps": 10000},
+def _scene(R_d=5.2, beta=0.16, kappa=1.0, mean_area=7.1):
+    return {"run": {"seed": 1, "steps": 10000}, "initial": {"mean_area": mean_area},
             "rules": {"area_gate": {"R_d": R_d}, "alignment": {"beta": beta},
                       "propulsion": {"kappa": kappa, "enabled": True}}}
 
@@ -171,7 +182,9 @@ def conditions():
         cond("beta/c00", _scene(beta=0.12), speed=3.0, border_slope=2.5, n_end=3000,
              bulk_speed=2),
         cond("kappa0/c00", _scene(kappa=0.0), speed=1.0, border_slope=2.0, n_end=3000,
-             bulk_speed=0.4),
+             bulk_speed=0.4, bulk_vx=0.1),
+        cond("low/c00", _scene(mean_area=10.0), speed=2.5, border_slope=2.5, n_end=3000,
+             bulk_speed=2, area_scale=0.8),
     ]
 
 
@@ -182,7 +195,7 @@ def test_reference_groups_and_partner(conditions):
     assert [c.name for c in g] == ["R_d/c00", "R_d/c01", "R_d/c02"]
     g = sweep_group(conditions, "rules.alignment.beta", ref)
     assert [c.name for c in g] == ["beta/c00", "R_d/c01"]
-    assert kappa_partner(conditions, conditions[-1]).name == "R_d/c01"
+    assert kappa_partner(conditions, conditions[-2]).name == "R_d/c01"
     # without the reference: the first full-model condition
     assert reference_condition(conditions[:1]).name == "R_d/c00"
     assert sweep_group(conditions[:1], "rules.area_gate.R_d") == []
@@ -212,9 +225,9 @@ def test_table_values_and_flags(conditions):
     # β: 0.16 against 0.12: speed 2.5 vs 3.0 (−1/6), border unchanged
     assert by["beta_speed"].mean == pytest.approx(-1 / 6) and by["beta_speed"].flag == "agrees"
     assert by["beta_border"].mean == pytest.approx(0.0) and by["beta_border"].flag == "agrees"
-    # κ = 0 against the reference: bulk speed 0.4 / 2, identical profiles
-    assert by["kappa0_bulk_speed"].mean == pytest.approx(0.2)
-    assert by["kappa0_bulk_speed"].flag == "agrees"
+    # κ = 0 against the reference: net bulk migration 0.1 / 1, identical profiles
+    assert by["kappa0_bulk_migration"].mean == pytest.approx(0.1)
+    assert by["kappa0_bulk_migration"].flag == "agrees"
     assert by["kappa0_area"].mean == pytest.approx(0.0)
     assert by["kappa0_hexatic"].mean == pytest.approx(0.0)
     # polarity: |p| 4 vs 1; bulk angles uniform; peripheral along x (5 × 0°, 5 × 10°)
@@ -225,6 +238,17 @@ def test_table_values_and_flags(conditions):
     assert by["defects_bulk"].mean == pytest.approx(0.1) and by["defects_bulk"].flag == "agrees"
     assert by["defects_near_front"].mean == pytest.approx(0.2)
     assert by["defects_front"].mean == pytest.approx(0.2)
+    assert by["defects_front_inner"].mean == pytest.approx(0.15)
+    assert by["defects_near_front_inner"].mean == pytest.approx(0.2)
+    assert by["defect_growth"].mean == pytest.approx(1.5, rel=0.02)
+    # peripheral 4 µm/hr against bulk 2; |m| 2.4 against 2
+    assert by["speed_contrast"].mean == pytest.approx(2.0)
+    assert by["motility_contrast"].mean == pytest.approx(1.2)
+    assert by["rd_speed"].mean == pytest.approx(0.0) and by["rd_border"].mean == pytest.approx(0)
+    assert by["beta_population"].mean == pytest.approx(0.0)
+    # the low-density condition: the same area ratio and |γ6| fall
+    assert by["low_density"].mean == pytest.approx(5.0) and by["low_density"].flag == "agrees"
+    assert info["low_density"] == "low/c00"
     # one birth at x = 62 of 0 … 90 → bin 6 (x = 0.65), the boundary layer starts at 0.67
     assert by["division_peak"].mean == pytest.approx(0.65)
     assert by["division_peak"].flag == "agrees"
@@ -238,8 +262,9 @@ def test_table_flags_differences_and_missing_conditions(conditions):
     by = {r.key: r for r in rows}
     assert by["border_speed"].mean == pytest.approx(4.0) and by["border_speed"].flag == "differs"
     assert by["steady_speed"].flag == "differs" and by["steady_speed"].n == 2
-    for key in ("rd_growth", "rd_area", "beta_speed", "beta_border", "kappa0_bulk_speed",
-                "kappa0_area", "kappa0_hexatic"):
+    for key in ("rd_growth", "rd_area", "rd_speed", "rd_border", "beta_speed", "beta_border",
+                "beta_population", "kappa0_bulk_migration", "kappa0_area", "kappa0_hexatic",
+                "low_density"):
         assert by[key].flag == "n/a" and by[key].ours == "—"
     # births at the front in two runs and at x = 0.65 in the third: the per-run peaks average
     # to 0.85, within 0.2 of the boundary layer (0.79), but the mean rate peaks in the front
@@ -257,7 +282,7 @@ def test_table_flags_differences_and_missing_conditions(conditions):
     zero = ConditionRuns("k/c00", "k", _scene(kappa=0.0), [
         _run(s, speed=1, border_slope=2, n_end=3000, bulk_speed=0.1) for s in (7, 8)])
     by = {r.key: r for r in comparison_table([fast, zero])[0]}
-    assert by["kappa0_bulk_speed"].n == 0 and by["kappa0_bulk_speed"].flag == "n/a"
+    assert by["kappa0_bulk_migration"].n == 0 and by["kappa0_bulk_migration"].flag == "n/a"
 
 
 def test_written_table(conditions, tmp_path):
@@ -269,7 +294,7 @@ def test_written_table(conditions, tmp_path):
     # eight columns: the | of |γ6| and |p| inside a cell are escaped
     assert all(ln.replace("\\|", "").count("|") == 9 for ln in table), table
     assert "⟨\\|γ6(x)\\|⟩" in text
-    assert "standard deviation between runs" in text and "24 rows agree" in text
+    assert "standard deviation between runs" in text and "33 rows agree" in text
     assert "2.50 ± 0.00 (n = 3)" in table[[r.key for r in rows].index("border_speed")]
     with open(path, newline="", encoding="utf-8") as fh:
         got = list(csv.DictReader(fh))

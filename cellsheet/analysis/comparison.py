@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import csv
 import math
+import warnings
 from pathlib import Path
 
 import attrs
@@ -100,9 +101,9 @@ PAPER: dict[str, PaperValue] = {
     "beta_border": PaperValue(
         "β: relative change of x_b(100 hr), largest vs smallest β",
         "≈ 0: x_b “largely insensitive to β”", "Results (Fig. 3H text)", "|change| ≤ 10 %"),
-    "kappa0_bulk_speed": PaperValue(
-        "κ = 0: steady bulk speed (A < 27.8 µm², 20–100 hr) / full model's",
-        "≈ 0: bulk migration “essentially abolished”", "Results; SI Fig. 5",
+    "kappa0_bulk_migration": PaperValue(
+        "κ = 0: net migration of bulk cells, steady mean v_x (A < 27.8 µm², 20–100 hr) / the "
+        "full model's", "≈ 0: bulk migration “essentially abolished”", "Results; SI Fig. 5",
         "≤ 0.3"),
     "kappa0_area": PaperValue(
         "κ = 0: largest relative difference of ⟨A(x)⟩ (t ≥ 20 hr) from the full model",
@@ -132,6 +133,39 @@ PAPER: dict[str, PaperValue] = {
     "defects_front": PaperValue(
         "defect fraction P(s ≠ 0) in the front bin, x ∈ [0.9, 1]", "≈ 0.20",
         "Results (Fig. 5D, E text)", "within ±0.10 of 0.20"),
+    "defects_near_front_inner": PaperValue(
+        "defect fraction near the front, x ∈ [0.8, 0.9), without the ghost-bordered outermost "
+        "row", "≈ 0.20", "Results (Fig. 5D inset, which leaves the boundary rows out)",
+        "within ±0.10 of 0.20"),
+    "defects_front_inner": PaperValue(
+        "defect fraction in the front bin without the ghost-bordered outermost row", "≈ 0.20",
+        "Results (Fig. 5D inset)", "within ±0.10 of 0.20"),
+    "defect_growth": PaperValue(
+        "N± growth: number of defects at t = 100 hr / at t = 20 hr",
+        "increases moderately with time", "Results (Fig. 5B, C text)", "in (1, 3]"),
+    "speed_contrast": PaperValue(
+        "peripheral / bulk mean speed, steady (20–100 hr)",
+        "peripheral cells “significantly faster than bulk cells”", "Results (Fig. 3A text)",
+        "≥ 1.5"),
+    "motility_contrast": PaperValue(
+        "peripheral / bulk mean |m|, steady (20–100 hr)",
+        "no clear front–bulk separation of the motility field", "Results (Fig. 3B text)",
+        "in [0.67, 1.5]"),
+    "rd_speed": PaperValue(
+        "R_d: relative change of steady ⟨v̄⟩, largest vs smallest R_d",
+        "≈ 0: “little effect on the mean speed”", "Results (Fig. 3D text)", "|change| ≤ 20 %"),
+    "rd_border": PaperValue(
+        "R_d: relative change of x_b(100 hr), largest vs smallest R_d",
+        "“varies only modestly across division thresholds”", "Results (Fig. 3E text)",
+        "|change| ≤ 20 %"),
+    "beta_population": PaperValue(
+        "β: relative change of N_t(100 hr), largest vs smallest β",
+        "≈ 0: “little effect on population size”", "Results (Fig. 3F text)",
+        "|change| ≤ 10 %"),
+    "low_density": PaperValue(
+        "lower initial density: front/bulk area ratio and fall of ⟨|γ6(x)|⟩",
+        "“a consistent morphology trend”", "Results (first paragraph); SI",
+        "area ratio ≥ 2 and |γ6| fall ≥ 0.1"),
     "division_peak": PaperValue(
         "x where births per unit area over the run peak",
         "at the periphery–bulk interface", "Discussion (first limitation)",
@@ -440,6 +474,39 @@ def run_metrics(rd, w: Windows) -> dict:
     m["defects_bulk"] = bulk_mean(pdef)
     m["defects_near_front"] = float(pdef[-2])
     m["defects_front"] = float(pdef[-1])
+    # the same without the ghost-bordered outermost rows (the inset of the paper's Fig. 5D)
+    inner = nan_prof
+    if rd.profiles and getattr(rd.profiles[sorted(rd.profiles)[0]], "inner_p_plus", None) \
+            is not None:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            inner = np.nanmean(np.array(
+                [defect_fraction(rd.profiles[t].inner_p_plus, rd.profiles[t].inner_p_minus)
+                 for t in (prof_times or sorted(rd.profiles))]), axis=0)
+    m["inner_defect_profile"] = inner
+    m["defects_bulk_inner"] = bulk_mean(inner)
+    m["defects_near_front_inner"] = float(inner[-2])
+    m["defects_front_inner"] = float(inner[-1])
+    # N±: the number of defects (all cells) at the last profile time over the first (t ≥ 20)
+    if len(prof_times) >= 2:
+        first, last = rd.profiles[prof_times[0]], rd.profiles[prof_times[-1]]
+        n0 = float(np.sum(first.n_plus) + np.sum(first.n_minus))
+        n1 = float(np.sum(last.n_plus) + np.sum(last.n_minus))
+        m["defect_growth"] = n1 / n0 if n0 > 0 else math.nan
+    else:
+        m["defect_growth"] = math.nan
+    # kinematics by population (paper Fig. 3A, B): net migration of the bulk, and how much
+    # faster (velocity) and how much more motile (|m|) the peripheral cells are
+    def steady(values):
+        return window_mean(s.time, values, *w.steady) if values is not None else math.nan
+
+    m["bulk_vx"] = steady(getattr(s, "bulk_vx", None))
+    per_v = steady(getattr(s, "peripheral_speed", None))
+    bulk_v = steady(getattr(s, "bulk_speed", None))
+    m["speed_contrast"] = per_v / bulk_v if bulk_v > 0 else math.nan
+    per_m, bulk_m = (steady(getattr(s, "peripheral_motility", None)),
+                     steady(getattr(s, "bulk_motility", None)))
+    m["motility_contrast"] = per_m / bulk_m if bulk_m > 0 else math.nan
     b = getattr(rd, "births", None)
     m["division_peak"] = division_peak(b) if b is not None else math.nan
     m["births_rate"] = b.rate if b is not None else nan_prof
@@ -681,8 +748,12 @@ def comparison_table(conds: list, windows: Windows | None = None) -> tuple[list[
         add("rd_growth", mean, std, n, _group_name(g, R_D), ordered, fmt=".3f", detail=det)
         sweep_change("rd_area", g, R_D, "R_d", "bulk_area", "bulk ⟨A⟩ (µm²)", 1,
                      lambda m: abs(m) <= 0.2)
+        sweep_change("rd_speed", g, R_D, "R_d", "steady_speed", "steady ⟨v̄⟩ (µm/hr)", 2,
+                     lambda m: abs(m) <= 0.2)
+        sweep_change("rd_border", g, R_D, "R_d", "border_end", "x_b(100) (µm)", 1,
+                     lambda m: abs(m) <= 0.2)
     else:
-        for key in ("rd_growth", "rd_area"):
+        for key in ("rd_growth", "rd_area", "rd_speed", "rd_border"):
             add(key, math.nan, math.nan, 0, "—", None,
                 detail="needs ≥ 2 conditions differing only in R_d")
 
@@ -694,8 +765,10 @@ def comparison_table(conds: list, windows: Windows | None = None) -> tuple[list[
                      lambda m: m <= -0.1)
         sweep_change("beta_border", g, BETA, "β", "border_end", "x_b(100) (µm)", 1,
                      lambda m: abs(m) <= 0.1)
+        sweep_change("beta_population", g, BETA, "β", "n_end", "N_t(100)", 0,
+                     lambda m: abs(m) <= 0.1)
     else:
-        for key in ("beta_speed", "beta_border"):
+        for key in ("beta_speed", "beta_border", "beta_population"):
             add(key, math.nan, math.nan, 0, "—", None,
                 detail="needs ≥ 2 conditions differing only in β")
 
@@ -707,12 +780,16 @@ def comparison_table(conds: list, windows: Windows | None = None) -> tuple[list[
         info["kappa0"] = (zero.name, partner.name)
         pairs = _pairs(metrics[zero.name], metrics[partner.name])
         cname = f"{name(zero)} vs {name(partner)}"
-        mean, std, n = _stats(a["bulk_speed"] / b["bulk_speed"] if b["bulk_speed"] > 0
+        # net migration (mean v_x), not mean |v|, which counts vibration too
+        mean, std, n = _stats(a["bulk_vx"] / b["bulk_vx"] if b["bulk_vx"] > 0
                               else math.nan for a, b in pairs)
+        vz, vf = ens(zero, "bulk_vx"), ens(partner, "bulk_vx")
         bz, bf = ens(zero, "bulk_speed"), ens(partner, "bulk_speed")
-        add("kappa0_bulk_speed", mean, std, n, cname, mean <= 0.3 if np.isfinite(mean) else None,
-            detail=f"bulk speed (µm/hr): κ = 0: {bz[0]:.2f} ± {bz[1]:.2f}; full: "
-                   f"{bf[0]:.2f} ± {bf[1]:.2f}")
+        add("kappa0_bulk_migration", mean, std, n, cname,
+            mean <= 0.3 if np.isfinite(mean) else None, fmt=".3f",
+            detail=f"bulk v_x (µm/hr): κ = 0: {vz[0]:.3f} ± {vz[1]:.3f}; full: "
+                   f"{vf[0]:.3f} ± {vf[1]:.3f}; bulk mean |v|: κ = 0: {bz[0]:.2f}, full: "
+                   f"{bf[0]:.2f}")
         with np.errstate(invalid="ignore", divide="ignore"):
             import warnings
 
@@ -729,7 +806,7 @@ def comparison_table(conds: list, windows: Windows | None = None) -> tuple[list[
         add("kappa0_hexatic", mean, std, n, cname, mean <= 0.1 if np.isfinite(mean) else None,
             fmt=".3f")
     else:
-        for key in ("kappa0_bulk_speed", "kappa0_area", "kappa0_hexatic"):
+        for key in ("kappa0_bulk_migration", "kappa0_area", "kappa0_hexatic"):
             add(key, math.nan, math.nan, 0, "—", None,
                 detail="needs a κ = 0 condition and a full-model one")
 
@@ -766,6 +843,41 @@ def comparison_table(conds: list, windows: Windows | None = None) -> tuple[list[
     single("defects_near_front", ref, lambda v: abs(v - 0.20) <= 0.10 + 1e-12, fmt=".3f")
     single("defects_front", ref, lambda v: abs(v - 0.20) <= 0.10 + 1e-12, fmt=".3f")
 
+    def inner_detail(c):
+        prof = _mean_of_profiles(metrics[c.name], "inner_defect_profile")
+        return f"⟨P(s ≠ 0)(x)⟩ without the outermost rows = {_fmt_profile(prof)}" \
+            if prof is not None else ""
+
+    single("defects_near_front_inner", ref, lambda v: abs(v - 0.20) <= 0.10 + 1e-12,
+           fmt=".3f", detail_fn=inner_detail)
+    single("defects_front_inner", ref, lambda v: abs(v - 0.20) <= 0.10 + 1e-12, fmt=".3f")
+    single("defect_growth", ref, lambda v: 1.0 < v <= 3.0)
+
+    # kinematics by population (Fig. 3A, B)
+    def speed_detail(c):
+        ms = metrics[c.name]
+        return f"bulk v_x (net migration) = {np.nanmean([m['bulk_vx'] for m in ms]):.2f} µm/hr"
+
+    single("speed_contrast", ref, lambda v: v >= 1.5, detail_fn=speed_detail)
+    single("motility_contrast", ref, lambda v: 0.67 <= v <= 1.5)
+
+    # the same morphology at a lower initial density: a condition that differs from the
+    # reference only in initial.mean_area, with a larger one
+    low = _low_density(conds, ref)
+    info["low_density"] = low.name if low is not None else None
+    if low is not None:
+        ra, ra_s, n = ens(low, "area_ratio")
+        hd, hd_s, _ = ens(low, "hexatic_drop")
+        a0 = ens(low, "mean_area_t0")[0]
+        ok = (ra >= 2.0 and hd >= 0.1) if np.isfinite(ra) and np.isfinite(hd) else None
+        add("low_density", ra, ra_s, n, name(low), ok,
+            detail=f"⟨Ā⟩(t = 0) = {a0:.1f} µm²; |γ6| fall = {hd:.2f}"
+                   + (f" ± {hd_s:.2f}" if np.isfinite(hd_s) else ""))
+    else:
+        add("low_density", math.nan, math.nan, 0, "—", None,
+            detail="needs a condition differing from the reference only in a larger "
+                   "initial.mean_area")
+
     # the division peak against our own periphery–bulk interface
     if ref is not None:
         mean, std, n = ens(ref, "division_peak")
@@ -789,6 +901,22 @@ def comparison_table(conds: list, windows: Windows | None = None) -> tuple[list[
     order = list(PAPER)
     rows.sort(key=lambda r: order.index(r.key))
     return rows, info
+
+
+def _low_density(conds: list, ref):
+    """The condition that differs from ``ref`` only in a larger ``initial.mean_area``."""
+    if ref is None:
+        return None
+    key = "initial.mean_area"
+    a_ref = dotted(ref.scene).get(key)
+    best = None
+    for c in conds:
+        a = dotted(c.scene).get(key)
+        if c is ref or a is None or a_ref is None or not float(a) > float(a_ref):
+            continue
+        if scene_distance(ref.scene, c.scene, also_ignore=(key, "domain.height")) == 0:
+            best = c if best is None or float(a) < float(dotted(best.scene)[key]) else best
+    return best
 
 
 def _undefined(ms, key) -> str:

@@ -69,6 +69,12 @@ class Profiles:
     p_plus: np.ndarray  # P(s+)(x) = N+(x) / N(x)
     p_minus: np.ndarray  # P(s−)(x) = N−(x) / N(x)
     speed: np.ndarray  # mean |v| per bin, µm/hr
+    # the same fractions without the ghost-bordered outermost rows (the inset of the paper's
+    # Fig. 5D leaves those out): N±(x) and N(x) counted over cells touching no ghost
+    inner_count: np.ndarray = None
+    inner_p_plus: np.ndarray = None
+    inner_p_minus: np.ndarray = None
+    motility: np.ndarray = None  # mean |m| per bin
 
     def as_dict(self) -> dict:
         return attrs.asdict(self)
@@ -85,7 +91,18 @@ def profiles(snapshot, nbins: int = NBINS) -> Profiles:
     p_minus = np.full(nbins, np.nan)
     np.divide(n_plus, count, out=p_plus, where=count > 0)
     np.divide(n_minus, count, out=p_minus, where=count > 0)
+    inner = ~np.asarray(snapshot.ghost_contact, dtype=bool)
+    inner_count = binned_count(b, nbins, inner)
+    inner_p_plus = np.full(nbins, np.nan)
+    inner_p_minus = np.full(nbins, np.nan)
+    np.divide(binned_count(b, nbins, inner & (s > 0)), inner_count, out=inner_p_plus,
+              where=inner_count > 0)
+    np.divide(binned_count(b, nbins, inner & (s < 0)), inner_count, out=inner_p_minus,
+              where=inner_count > 0)
+    m = snapshot.motility
     return Profiles(x=bin_centres(nbins), count=count, area=binned_mean(b, snapshot.area, nbins),
                     hexatic=binned_mean(b, snapshot.hexatic, nbins), n_plus=n_plus,
                     n_minus=n_minus, p_plus=p_plus, p_minus=p_minus,
-                    speed=binned_mean(b, snapshot.speed, nbins))
+                    speed=binned_mean(b, snapshot.speed, nbins), inner_count=inner_count,
+                    inner_p_plus=inner_p_plus, inner_p_minus=inner_p_minus,
+                    motility=binned_mean(b, np.hypot(m[:, 0], m[:, 1]), nbins))

@@ -26,6 +26,9 @@ class TimeSeries:
     mean_area: np.ndarray  # Ā(t), µm²
     bulk_speed: np.ndarray  # mean |v_i| over bulk cells (A < 27.8 µm²), µm/hr
     peripheral_speed: np.ndarray  # mean |v_i| over peripheral cells (A ≥ 27.8 µm²)
+    bulk_vx: np.ndarray = None  # mean v_x over bulk cells: their net migration, µm/hr
+    bulk_motility: np.ndarray = None  # mean |m_i| over bulk cells
+    peripheral_motility: np.ndarray = None  # mean |m_i| over peripheral cells
 
 
 def _reduce(values: np.ndarray, offset: np.ndarray, count: np.ndarray, op) -> np.ndarray:
@@ -59,6 +62,8 @@ def time_series(run, peripheral_area: float = PERIPHERAL_AREA) -> TimeSeries:
     v = h5["cells/velocity"][:rows]
     area = h5["cells/area"][:rows]
     speed = np.hypot(v[:, 0], v[:, 1])
+    m = h5["cells/motility"][:rows]
+    mot = np.hypot(m[:, 0], m[:, 1])
     with np.errstate(invalid="ignore", divide="ignore"):
         mean_speed = _reduce(speed, offset, count, np.add) / count
         mean_area = _reduce(area, offset, count, np.add) / count
@@ -67,7 +72,10 @@ def time_series(run, peripheral_area: float = PERIPHERAL_AREA) -> TimeSeries:
                       mean_speed=mean_speed, border=_reduce(x, offset, count, np.maximum),
                       mean_area=mean_area,
                       bulk_speed=_masked_mean(speed, ~peripheral, offset, count),
-                      peripheral_speed=_masked_mean(speed, peripheral, offset, count))
+                      peripheral_speed=_masked_mean(speed, peripheral, offset, count),
+                      bulk_vx=_masked_mean(v[:, 0], ~peripheral, offset, count),
+                      bulk_motility=_masked_mean(mot, ~peripheral, offset, count),
+                      peripheral_motility=_masked_mean(mot, peripheral, offset, count))
 
 
 @attrs.frozen

@@ -125,6 +125,11 @@ class Snapshot:
     def charge(self) -> np.ndarray:
         return obs.defect_charge(self.coordination)
 
+    @cached_property
+    def ghost_contact(self) -> np.ndarray:
+        """Cells closed by ghosts on one side (the outermost rows, front and wall side)."""
+        return self.geometry.ghost_contact
+
     def peripheral(self, threshold: float = obs.PERIPHERAL_AREA) -> np.ndarray:
         return obs.is_peripheral(self.area, threshold)
 

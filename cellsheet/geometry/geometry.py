@@ -16,6 +16,8 @@ Products (the names rules list in ``needs``):
 ``vertices``      furthest Voronoi vertex of each cell and its distance from the particle.
 ``front_ghosts``  g_i: normalised sum of vectors from the centroid to the front ghosts it touches.
 ``polygons``      every cell's polygon, counter-clockwise, as a ragged array.
+``ghost_contact`` whether each cell shares a Voronoi edge with a ghost (the ghost-bordered
+                  outermost rows, at the front and behind the wall).
 """
 
 from __future__ import annotations
@@ -54,7 +56,7 @@ class cached_property:
 
 
 PRODUCTS = ("areas", "neighbours", "coordination", "centroids", "vertices", "front_ghosts",
-            "polygons", "ghosts")
+            "polygons", "ghosts", "ghost_contact")
 
 def sum_per_cell(rows: np.ndarray, vectors: np.ndarray, n: int) -> np.ndarray:
     """(n, 2) sums of ``vectors`` (E, 2) grouped by ``rows`` (E,): the whole-array form of
@@ -215,6 +217,16 @@ class Geometry:
         src, dst, length = self._edges
         return kernels.front_bias(src, dst, length, ghost_index, self.ghosts.front, ext,
                                   self.centroids, self.n, DEGENERATE_EDGE)
+
+    @cached_property
+    def ghost_contact(self) -> np.ndarray:
+        """(N,) bool: the cell shares a Voronoi edge (longer than the degenerate length) with a
+        ghost, i.e. it is closed by the boundary construction on one side."""
+        self._mark("ghost_contact")
+        _, _, ghost_index, _, _, _, _ = self._mesh
+        src, dst, length = self._edges
+        hit = (ghost_index[dst] >= 0) & (length > DEGENERATE_EDGE)
+        return np.bincount(src[hit], minlength=self.n) > 0
 
     @cached_property
     def polygons(self) -> "Polygons":
