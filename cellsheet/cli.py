@@ -1,5 +1,5 @@
 """Command line: ``cellsheet run``, ``cellsheet plugins``, ``cellsheet ensemble``, ``cellsheet figures``,
-``cellsheet accuracy``.
+``cellsheet accuracy``, ``cellsheet calibrate``.
 
 Every error a user can cause ends in one line on stderr and a non-zero exit; set
 CELLSHEET_DEBUG=1 to see a traceback instead.
@@ -32,9 +32,16 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--overwrite", action="store_true", help="replace an existing output file")
     run.add_argument("--no-figure", action="store_true", help="skip the final PNG")
     run.add_argument("--profile", action="store_true", help="print time per phase and per rule")
-    run.add_argument("-q", "--quiet", action="store_true", help="no progress bar or summary")
+    run.add_argument("-q", "--quiet", action="store_true",
+                     help="no progress bar, summary or stability warning")
 
     sub.add_parser("plugins", help="list the installed rules, their parameters and hooks")
+
+    chk = sub.add_parser("check", help="a scene's regime: equilibrium area, fastest lattice "
+                                       "mode, wall, and each integrator's stability limit")
+    chk.add_argument("scene", help="scene TOML file")
+    chk.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                     help="override any scene value, e.g. --set run.dt=0.005")
 
     ens = sub.add_parser("ensemble", help="run every (condition x seed) of a scene on Dask")
     ens.add_argument("scene", help="scene TOML file")
@@ -65,6 +72,9 @@ def _parser() -> argparse.ArgumentParser:
                      help="times of the tessellation, field and defect maps (default 20,60,100)")
     fig.add_argument("--movie-frames", type=int, default=60,
                      help="at most this many frames in each movie (0: no movie)")
+    fig.add_argument("--compare", nargs=2, metavar=("FIGDIR2", "LABELS"),
+                     help="also write results_table_compare.md: this table beside FIGDIR2's, "
+                          "LABELS = 'this,other' (e.g. 'dt = 0.01 hr,dt = 0.005 hr')")
     fig.add_argument("-q", "--quiet", action="store_true", help="do not list the files written")
 
     acc = sub.add_parser("accuracy", help="error and cost (time) of every numerical knob "
@@ -83,22 +93,90 @@ def _parser() -> argparse.ArgumentParser:
     acc.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="override a scene value for every run")
     acc.add_argument("-q", "--quiet", action="store_true", help="no progress or summary")
+
+    cal = sub.add_parser("calibrate", help="find scene values whose ensembles match target "
+                                           "observables (optuna TPE, trials on Dask)")
+    cal.add_argument("scene", help="scene TOML file")
+    cal.add_argument("--targets", required=True, metavar="TARGETS.toml",
+                     help="the targets: observable, value and tolerance each")
+    cal.add_argument("--param", action="append", required=True, metavar="KEY=LO:HI[:log]",
+                     help="a scene value to calibrate and its range, e.g. "
+                          "rules.pair_potential.U0=100:400 (repeat for more)")
+    cal.add_argument("--trials", type=int, required=True, help="trials in the study, in all")
+    cal.add_argument("--runs", type=int, required=True, help="seeds per trial and condition")
+    cal.add_argument("--horizon", type=float, metavar="HR",
+                     help="simulated time of every run, hr (default: the scene's run.steps)")
+    cal.add_argument("-o", "--output", metavar="DIR", help="calibration directory")
+    cal.add_argument("--scheduler", metavar="ADDRESS",
+                     help="use the Dask scheduler at ADDRESS instead of a local cluster")
+    cal.add_argument("--workers", type=int, help="worker processes of the local cluster "
+                                                 "(default: one per core)")
+    cal.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                     help="override a scene value for every run")
+    cal.add_argument("--seed", type=int, default=0, help="seed of the sampler (0)")
+    cal.add_argument("--in-flight", type=int, default=4, metavar="P",
+                     help="trials running at once (4); part of the study, unlike --workers")
+    cal.add_argument("--startup", type=int, default=10,
+                     help="random trials before TPE takes over (10)")
+    cal.add_argument("--keep-runs", action="store_true",
+                     help="keep every run's HDF5 file (default: only its metrics)")
+    cal.add_argument("-q", "--quiet", action="store_true", help="no progress bar or summary")
     return p
 
 
 def main(argv=None) -> int:
+    code = _main(argv)
+    try:  # what is still buffered: a full device shows here, not as Python's complaint at exit
+        sys.stdout.flush()
+    except OSError as exc:
+        return _stdout_failed(exc)
+    return code
+
+
+def _stdout_failed(exc: OSError) -> int:
+    """One line for standard output that cannot be written (``> /dev/full``)."""
+    from .errors import OutputError
+
+    print(f"cellsheet: error: cannot write to standard output: {exc.strerror or exc}",
+          file=sys.stderr)
+    sys.stdout = open(os.devnull, "w")  # nothing left to flush at exit
+    return OutputError.exit_code
+
+
+def _stdout_broken(exc: OSError) -> bool:
+    """Whether ``exc`` came from writing standard output: raised by a line of this module
+    (which writes nothing else), or stdout still fails to flush."""
+    tb = exc.__traceback__
+    while tb is not None and tb.tb_next is not None:
+        tb = tb.tb_next
+    if tb is not None and tb.tb_frame.f_code.co_filename == __file__:
+        return True
+    try:
+        sys.stdout.flush()
+    except OSError:
+        return True
+    return False
+
+
+def _main(argv=None) -> int:
     args = _parser().parse_args(argv)
     try:
         if args.command == "run":
             return _run(args)
         if args.command == "plugins":
             return _plugins()
+        if args.command == "check":
+            return _check(args)
         if args.command == "ensemble":
             return _ensemble(args)
         if args.command == "figures":
             return _figures(args)
         if args.command == "accuracy":
             return _accuracy(args)
+        if args.command == "calibrate":
+            from .calibration import run_cli
+
+            return run_cli(args)
     except CellsheetError as exc:
         print(f"cellsheet: error: {exc}", file=sys.stderr)
         if getattr(exc, "abandon_process", False):
@@ -114,6 +192,8 @@ def main(argv=None) -> int:
         print("cellsheet: interrupted; frames written so far are kept", file=sys.stderr)
         return 130
     except Exception as exc:  # a bug: still one line unless debugging
+        if isinstance(exc, OSError) and _stdout_broken(exc):
+            return _stdout_failed(exc)
         if os.environ.get("CELLSHEET_DEBUG"):
             raise
         print(f"cellsheet: internal error: {type(exc).__name__}: {exc} "
@@ -149,8 +229,13 @@ def _run(args) -> int:
                 raise SceneError(f"--seed must be in [0, 2^63), got {args.seed}")
             overrides.append(f"run.seed={args.seed}")
         scene = load_scene(args.scene, overrides)
+        from .stability import run_check
+
+        warning = run_check(scene, quiet=args.quiet)  # "error" stops before any output
         run = prepare_run(scene, output=args.output or scene.output.path or False,
                           overwrite=args.overwrite)
+        if warning:  # after the output checks, whose errors come alone
+            print(f"cellsheet: warning: {warning}", file=sys.stderr)
     sim = run.sim
     sim.profiling = args.profile
 
@@ -258,6 +343,19 @@ def _figures(args) -> int:
                            times=_times(args.times, PROFILE_TIMES),
                            map_times=_times(args.map_times, MAP_TIMES),
                            movie_frames=args.movie_frames)
+    if args.compare:
+        from .analysis.comparison import write_side_by_side
+
+        other = Path(args.compare[0]) / "results_table.csv"
+        if not other.is_file():
+            raise SceneError(f"--compare: {other} does not exist (run cellsheet figures there "
+                             "first)")
+        labels = [s.strip() for s in args.compare[1].split(",")]
+        if len(labels) != 2:
+            raise SceneError("--compare LABELS: two labels separated by a comma")
+        written.append(write_side_by_side(Path(args.output) / "results_table.csv", other,
+                                          Path(args.output) / "results_table_compare.md",
+                                          labels))
     if not args.quiet:
         for path in written:
             print(path)
@@ -295,6 +393,14 @@ def _accuracy(args) -> int:
     return 0
 
 
+def _check(args) -> int:
+    from .scene import load_scene
+    from .stability import check_scene
+
+    print(check_scene(load_scene(args.scene, args.set)))
+    return 0
+
+
 def _plugins() -> int:
     from .hooks import hookspecs
     from .hooks.manager import ENTRY_POINT_GROUP, available_rules
@@ -307,10 +413,16 @@ def _plugins() -> int:
         kind = " [firstresult]" if fn.cellsheet_spec.get("firstresult") else ""
         print(f"  {hook}{kind}: {first}")
     print(f"\nrules (entry-point group '{ENTRY_POINT_GROUP}'):")
+    listed = []  # a name several distributions publish: each of them, and how to choose
     for name, cls in sorted(available_rules().items()):
+        choices = getattr(cls, "choices", None)
+        listed += [(name, p.cls, f"; from {p.distribution}: choose it with provider = "
+                                 f"\"{p.distribution}\"") for p in choices] if choices \
+            else [(name, cls, "")]
+    for name, cls, choice in listed:
         hooks = sorted(a for a in dir(cls) if a.startswith("cellsheet_"))
         doc = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
-        print(f"{name}  ({cls.__module__}.{cls.__name__})")
+        print(f"{name}  ({cls.__module__}.{cls.__name__}{choice})")
         if doc:
             print(f"    {doc}")
         print(f"    hooks: {', '.join(hooks)}")

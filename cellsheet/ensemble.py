@@ -20,6 +20,7 @@ from __future__ import annotations
 import itertools
 import json
 import logging
+import math
 import os
 import time
 import tomllib
@@ -32,6 +33,7 @@ import numpy as np
 from .errors import CellsheetError, EnsembleError, OutputError, SceneError
 
 INDEX = "index.json"
+MAX_RUNS = 100_000  # runs (conditions x seeds) in one ensemble
 FORBIDDEN_SWEEPS = {"run.seed": "seeds come from --runs (run k gets seed k of the ensemble)",
                     "output.path": "each run writes its own file in the ensemble directory"}
 
@@ -115,6 +117,12 @@ def plan_ensemble(scene, out, *, runs: int = 10, sweeps=(), overrides=(), steps=
     scene_path = Path(scene).resolve()
     if runs < 1:
         raise SceneError("--runs must be >= 1")
+    if runs > MAX_RUNS:  # before a seed is spawned: a billion would exhaust the memory
+        raise SceneError(f"--runs {runs} is more runs than one ensemble holds (at most "
+                         f"{MAX_RUNS}, each one an output file)")
+    out_path = Path(out)
+    if out_path.exists() and not out_path.is_dir():
+        raise EnsembleError(f"the ensemble directory {out_path} is a file; give a directory")
     base = list(overrides)
     if steps is not None:
         if steps < 0:
@@ -138,6 +146,10 @@ def plan_ensemble(scene, out, *, runs: int = 10, sweeps=(), overrides=(), steps=
     root = load_scene(scene_path, base)
     root_seed = root.run.seed
     seeds = run_seeds(root_seed, runs)
+    total = runs * math.prod(len(vals) for _, vals in parsed)
+    if total > MAX_RUNS:
+        raise SceneError(f"--runs {runs} under {total // runs} conditions makes {total} runs; "
+                         f"at most {MAX_RUNS} in one ensemble")
     combos = list(itertools.product(*[[(k, v) for v in vals] for k, vals in parsed]))
     w_c = max(2, len(str(len(combos) - 1)))
     w_r = max(2, len(str(runs - 1)))
@@ -187,6 +199,7 @@ def inspect_run(plan: Plan, task: Task, scene: dict | None = None, *, ours: bool
     import h5py
 
     from .io.checkpoint import TornCheckpoint, read_checkpoint
+    from .io.integrity import truncation
     from .io.lock import FileLock
 
     path = plan.path(task)
@@ -199,6 +212,8 @@ def inspect_run(plan: Plan, task: Task, scene: dict | None = None, *, ours: bool
     foreign = OutputError(f"{path} was not written by this ensemble (not a cellsheet output "
                           "file); move it away, or use --overwrite to replace it")
     try:
+        if truncation(path):  # HDF5's SWMR reader would hang on it
+            raise OSError(truncation(path))
         with h5py.File(path, "r", libver="latest", swmr=True) as h5:
             stored = tomllib.loads(h5.attrs["scene"])
             seed = int(h5.attrs["seed"])
@@ -207,7 +222,7 @@ def inspect_run(plan: Plan, task: Task, scene: dict | None = None, *, ours: bool
                 state = read_checkpoint(h5)
             except TornCheckpoint:
                 state = None
-    except (OSError, KeyError, ValueError, TypeError, tomllib.TOMLDecodeError):
+    except (OSError, KeyError, ValueError, TypeError, AttributeError, tomllib.TOMLDecodeError):
         if ours:
             return "redo"
         raise foreign from None
@@ -269,8 +284,17 @@ def _index(plan: Plan, status: dict) -> dict:
 _TASK_KEYS = ("condition", "run", "seed", "file", "steps")
 
 
+def _make_dir(out: Path) -> None:
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        what = "is a file; give a directory" if out.is_file() else \
+            f"cannot be created: {exc.strerror or exc}"
+        raise EnsembleError(f"the ensemble directory {out} {what}") from None
+
+
 def write_index(plan: Plan, status: dict) -> Path:
-    plan.out.mkdir(parents=True, exist_ok=True)
+    _make_dir(plan.out)
     path = plan.out / INDEX
     tmp = path.with_name(f".{INDEX}.{os.getpid()}.tmp")
     tmp.write_text(json.dumps(_index(plan, status), indent=1, ensure_ascii=False) + "\n")
@@ -341,7 +365,7 @@ def run_ensemble(plan: Plan, *, client=None, scheduler: str | None = None,
     or a LocalCluster of ``workers`` processes, default one per core)."""
     from tqdm import tqdm
 
-    plan.out.mkdir(parents=True, exist_ok=True)
+    _make_dir(plan.out)
     previous = {}
     if (plan.out / INDEX).exists():
         try:

@@ -43,6 +43,16 @@ class PluginError(CellsheetError):
     exit_code = 2
 
 
+class RuleError(PluginError):
+    """A rule's hook raised, or returned what its hook cannot take, during a run: names the
+    rule, where it comes from, the hook, the step and what was wrong or expected."""
+
+    def __init__(self, message: str, *, rule: str | None = None, hook: str | None = None,
+                 step: int | None = None):
+        self.rule, self.hook, self.step = rule, hook, step
+        super().__init__(message)
+
+
 class InitialConditionError(SceneError):
     """The initial positions (generated or read from a file) are unusable."""
 
@@ -83,3 +93,10 @@ class EnsembleError(CellsheetError):
     """Some runs of an ensemble failed, or the ensemble cannot run (scheduler, directory)."""
 
     exit_code = 5
+
+
+class CalibrationError(SceneError):
+    """A targets file, a ``--param`` or a calibration directory is wrong: names the file, line
+    and key where known."""
+
+    exit_code = 6

@@ -39,15 +39,15 @@ import attrs
 import numpy as np
 
 from .analysis import (PERIPHERAL_AREA, Snapshot, border_speed, ensemble_stats,
-                       histogram_stats, on_common_times, profiles, time_series, vector_field)
+                       histogram_stats, on_common_times, time_series, vector_field)
 from .analysis.comparison import (ConditionRuns, comparison_table, kappa, kappa_partner,
-                                  run_births, write_table)
+                                  write_table)
+from .analysis.rundata import (MAP_TIMES, PROFILE_TIMES, RunData, load_run,  # noqa: F401
+                               select_frames)
 from .analysis.snapshot import run_boundary
 from .errors import OutputError
 from .io import open_run
 
-PROFILE_TIMES = (20.0, 40.0, 60.0, 80.0, 100.0)
-MAP_TIMES = (20.0, 60.0, 100.0)
 DPI = 110
 
 
@@ -76,7 +76,10 @@ def _stored_scene(path: Path) -> dict:
     with open_run(path) as run:
         if len(run) == 0:
             raise OutputError(f"{path} holds no frames")
-        return tomllib.loads(run.scene)
+        try:
+            return tomllib.loads(run.scene)
+        except tomllib.TOMLDecodeError as exc:
+            raise OutputError(f"{path}: its stored scene is not TOML ({exc})") from None
 
 
 def _scene_key(scene: dict) -> str:
@@ -137,64 +140,6 @@ def _readable(path: Path) -> bool:
             return len(run) > 0
     except OutputError:
         return False
-
-
-# -- what the figures need from each run ---------------------------------------------------
-def select_frames(times, requested) -> list[tuple[float, int]]:
-    """(time label, frame) for the requested times within the run (nearest stored frame);
-    the last frame when none is."""
-    from .analysis import frames_at
-
-    times = np.asarray(times)
-    got = frames_at(times, requested)
-    if not got and len(times):
-        got = [(float(times[-1]), len(times) - 1)]
-    # two requested times on one frame: keep the first
-    seen, out = set(), []
-    for t, k in got:
-        if k not in seen:
-            seen.add(k)
-            out.append((t, k))
-    return out
-
-
-@attrs.define
-class RunData:
-    path: Path
-    height: float
-    x_min: float
-    series: object  # TimeSeries
-    profiles: dict  # time label -> Profiles
-    polarity: dict | None  # at the polarity time: magnitude, angle, peripheral, time
-    maps: dict  # time label -> Snapshot (run 0 only)
-    x_max: float  # largest x in any frame
-    seed: int  # the run's seed (pairs run k across conditions)
-    births: object  # comparison.Births: births per bin over the run
-
-
-def load_run(path: Path, *, times, map_times, with_maps: bool) -> RunData:
-    with open_run(path) as run:
-        boundary = run_boundary(run)
-        series = time_series(run)
-        stored = run.times
-        snaps: dict[int, Snapshot] = {}
-
-        def snap(k):
-            if k not in snaps:
-                snaps[k] = Snapshot.from_frame(run.frame(k), boundary)
-            return snaps[k]
-
-        prof = {t: profiles(snap(k)) for t, k in select_frames(stored, times)}
-        map_frames = select_frames(stored, map_times)
-        pol = None
-        if map_frames:
-            t, k = map_frames[-1]
-            s = snap(k)
-            pol = {"time": t, "magnitude": s.polarity.magnitude, "angle": s.polarity.angle,
-                   "peripheral": s.peripheral()}
-        maps = {t: snap(k) for t, k in map_frames} if with_maps else {}
-        return RunData(Path(path), boundary.height, boundary.x_min, series, prof, pol, maps,
-                       float(np.nanmax(series.border)), run.seed, run_births(run))
 
 
 # -- drawing helpers -----------------------------------------------------------------------
@@ -649,8 +594,14 @@ def movie(cond: Condition, out: Path, max_frames: int) -> Path | None:
 def make_figures(inputs, figdir, *, times=PROFILE_TIMES, map_times=MAP_TIMES,
                  movie_frames: int = 60) -> list[Path]:
     """Write every figure of every input; returns the files written."""
-    families = discover(inputs)
     figdir = Path(figdir)
+    try:  # before any input is read: a figure directory that cannot be made fails at once
+        figdir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        what = "is a file, not a directory" if figdir.is_file() else \
+            f"cannot be created: {exc.strerror or exc}"
+        raise OutputError(f"figure directory {figdir} {what}") from None
+    families = discover(inputs)
     written: list[Path] = []
     data: dict = {}
     for fam in families:

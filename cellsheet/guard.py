@@ -67,10 +67,18 @@ def check_step(tissue, before: np.ndarray, height: float, local_area, fraction: 
         np.ascontiguousarray(tissue.position), np.ascontiguousarray(tissue.velocity),
         np.ascontiguousarray(tissue.motility), before, float(height), local, float(fraction))
     if col >= 0:
-        raise NumericalInstabilityError(f"{_COLUMNS[col]} became non-finite", step=step,
-                                        cell=int(tissue.ids[cell]))
+        _fail(f"{_COLUMNS[col]} became non-finite", "", step, int(tissue.ids[cell]),
+              _COLUMNS[col])
     if worst >= 0:
-        raise NumericalInstabilityError(
-            f"moved {jump:.3g} µm in a step of {dt:.3g} hr, more than {limit:.3g} µm "
-            f"(run.max_step_fraction x the radius of the smallest cell it touches); "
-            f"reduce run.dt or set run.adaptive = true", step=step, cell=int(tissue.ids[worst]))
+        _fail(f"moved {jump:.3g} µm in a step of {dt:.3g} hr, more than {limit:.3g} µm "
+              f"(run.max_step_fraction x the radius of the smallest cell it touches)",
+              "reduce run.dt or set run.adaptive = true", step, int(tissue.ids[worst]), None)
+
+
+def _fail(cause: str, hint: str, step: int, cell: int, column: str | None):
+    """Raise the guard's error; ``cause``, ``hint`` and ``column`` (the non-finite column,
+    or None for a jump) stay on it, so the scheduler can say more (the rule, the halvings)."""
+    err = NumericalInstabilityError(f"{cause}; {hint}" if hint else cause, step=step,
+                                    cell=cell)
+    err.cause, err.hint, err.column = cause, hint, column
+    raise err

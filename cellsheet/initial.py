@@ -31,6 +31,8 @@ def read_positions(path: Path) -> np.ndarray:
     if not path.exists():
         raise InitialConditionError(f"initial positions file not found: {path}",
                                     key="initial.file")
+    if not path.is_file():  # a directory, or a device that would be read forever
+        raise InitialConditionError(f"{path} is not a regular file", key="initial.file")
     try:
         if path.suffix == ".npy":
             pts = np.load(path, allow_pickle=False)
@@ -41,6 +43,12 @@ def read_positions(path: Path) -> np.ndarray:
     except Exception as exc:  # numpy raises many kinds for malformed files
         raise InitialConditionError(f"cannot read positions from {path}: {exc}",
                                     key="initial.file") from None
+    kinds = {"c": "complex numbers", "V": "a structured array", "O": "Python objects",
+             "b": "booleans", "U": "strings", "S": "bytes", "M": "dates", "m": "time spans"}
+    if pts.dtype.kind not in "fiu":  # would be cast (complex: its imaginary part dropped)
+        raise InitialConditionError(
+            f"{path} holds {kinds.get(pts.dtype.kind, str(pts.dtype))} ({pts.dtype}); "
+            "expected an (N, 2) array of real numbers (x, y)", key="initial.file")
     pts = np.asarray(pts, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) == 0:
         raise InitialConditionError(f"{path}: expected N rows of two numbers (x, y), "

@@ -11,13 +11,15 @@ from typing import Iterable
 import numpy as np
 
 from .boundary import Boundary
-from .errors import InitialConditionError, Interrupted, NumericalInstabilityError, PluginError
+from . import limits
+from .errors import (CellsheetError, InitialConditionError, Interrupted,
+                     NumericalInstabilityError, PluginError, RuleError, SceneError)
 from .geometry import PRODUCTS, Geometry
 from .geometry.tracking import MeshTracker
 from .geometry import kernels
 from .guard import check_step
 from .hooks.manager import (available_rules, check_contracts, check_pending, make_manager,
-                            providers, register, rule_version)
+                            providers, register, resolve, rule_origin, rule_version)
 from .initial import hexagonal_sheet, read_positions
 from .scene import Scene
 from .tissue import Tissue
@@ -27,6 +29,32 @@ from .tissue import Tissue
 MOTILITY_CONSUMERS = ("cellsheet_velocity_drift", "cellsheet_integrate",
                       "cellsheet_division_gate", "cellsheet_division_place",
                       "cellsheet_observe")
+
+
+MAX_SUBSTEPS = 1024  # run.adaptive: substeps one step may take before it gives up
+FAR_FROM_MOTHER = 5.0  # a daughter placed further, in mother's radii √(A/π), is refused
+
+_KINDS = {"c": "complex numbers", "U": "strings", "S": "bytes", "O": "Python objects",
+          "V": "structured records", "b": "booleans", "M": "dates", "m": "time spans",
+          "f": "real numbers", "i": "integers", "u": "integers"}
+
+
+def _from_checks(exc: BaseException) -> bool:
+    """Whether ``exc`` is the failure of a check of ``cellsheet.testing`` run inside a hook
+    (its observers, ``check_rule``'s contract): that stays an ``AssertionError``."""
+    tb = exc.__traceback__
+    while tb is not None and tb.tb_next is not None:
+        tb = tb.tb_next
+    return isinstance(exc, AssertionError) and tb is not None and \
+        str(tb.tb_frame.f_globals.get("__name__", "")).startswith("cellsheet.testing")
+
+
+def _what(value, exc: Exception | None = None) -> str:
+    """A hook's result, described for a message."""
+    if exc is not None:  # numpy's first sentence says why
+        return f"a {type(value).__name__} that is no array ({str(exc).split('. ')[0]})"
+    return (f"an array of {_KINDS.get(value.dtype.kind, str(value.dtype))} ({value.dtype}) "
+            f"of shape {value.shape}")
 
 
 class Simulation:
@@ -42,6 +70,8 @@ class Simulation:
                  registry: dict | None = None, observers: Iterable = ()):
         self.scene = scene
         self.seed = scene.run.seed if seed is None else int(seed)
+        if not 0 <= self.seed < 2**63:  # what run.seed and --seed accept
+            raise SceneError(f"seed must be in [0, 2^63), got {self.seed}", key="run.seed")
         root = np.random.SeedSequence(self.seed)
         init_seq, dyn_seq = root.spawn(2)
         self.rng = np.random.default_rng(dyn_seq)
@@ -49,6 +79,8 @@ class Simulation:
         self.step_index = 0
         self.profile: dict[str, float] = defaultdict(float)
         self.profiling = False
+        self._substeps = 0  # substeps taken by the current step (run.adaptive's budget)
+        self._drift_parts: dict[str, list] = {}  # hook -> [(rule, its result)] of a substep
 
         positions, height = self._initial_positions(np.random.default_rng(init_seq))
         self.boundary = Boundary.from_scene(scene, height)
@@ -65,7 +97,7 @@ class Simulation:
         # Registered in name order, so the order in which a scene lists its rules cannot change
         # which rule draws from the random stream first.
         for cfg in sorted(scene.active_rules(), key=lambda c: c.name):
-            cls = registry.get(cfg.name)
+            cls = resolve(registry, cfg.name, cfg.provider)
             if cls is None:
                 raise PluginError(f"rule '{cfg.name}' is not installed")
             self._add(cls(cfg.params), cfg.name)
@@ -81,7 +113,7 @@ class Simulation:
         for rule in self.rules.values():
             for name, (shape, dtype, default) in getattr(rule, "columns", {}).items():
                 self.tissue.add_column(name, shape, dtype, default)
-        self.pm.hook.cellsheet_setup(sim=self, tissue=self.tissue)
+        self._hook("cellsheet_setup", sim=self, tissue=self.tissue)
         self._finished = False
         self.substeps_taken = 0  # adaptive halvings so far
         self.stop_requested: str | None = None  # set by a signal handler; honoured between steps
@@ -90,6 +122,8 @@ class Simulation:
     def _initial_positions(self, rng: np.random.Generator) -> tuple[np.ndarray, float]:
         ini, dom = self.scene.initial, self.scene.domain
         if ini.kind == "hexagonal":
+            limits.check(self.scene.boundary, ini, limits.hexagonal_extent(ini, dom),
+                         self._limit_error)
             pts, height = hexagonal_sheet(ini.columns, ini.rows, ini.mean_area,
                                           dom.x_min + ini.x_start, ini.jitter, rng)
             if dom.height and abs(dom.height - height) > 1e-9 * height:
@@ -123,7 +157,14 @@ class Simulation:
                 k = int(np.flatnonzero(out)[0])
                 raise InitialConditionError(f"initial position {k} has y = {pts[k, 1]:g} outside "
                                             f"[0, {height:g})", key="initial")
+            limits.check(self.scene.boundary, ini, limits.positions_extent(pts, height),
+                         self._limit_error)
         return pts, float(height)
+
+    def _limit_error(self, message: str, key: str):
+        """A bound of ``cellsheet.limits`` is broken: the key and the scene file."""
+        cls = InitialConditionError if key.startswith("initial.") else SceneError
+        raise cls(message, key=key, source=self.scene.source or None)
 
     def _add(self, rule, name: str | None = None) -> None:
         name = name or getattr(rule, "name", "") or type(rule).__name__
@@ -142,9 +183,9 @@ class Simulation:
         self._add(rule)
         for cname, (shape, dtype, default) in getattr(rule, "columns", {}).items():
             self.tissue.add_column(cname, shape, dtype, default)
-        impls = self._impls("cellsheet_setup")
-        self._call([i for i in impls if self.pm.get_plugin(i.plugin_name) is rule],
-                   sim=self, tissue=self.tissue)
+        for impl in self._impls("cellsheet_setup"):
+            if self.pm.get_plugin(impl.plugin_name) is rule:
+                self._call_one(impl, "cellsheet_setup", sim=self, tissue=self.tissue)
         self._plan = {}
         self.dividing = self.dividing or bool(providers(self.pm, "cellsheet_division_gate"))
         check_contracts(self.pm, self.dividing)
@@ -180,6 +221,73 @@ class Simulation:
         """Call hook implementations directly (only the ones given), pluggy-style arguments."""
         return [impl.function(*[kwargs[a] for a in impl.argnames]) for impl in impls]
 
+    def _call_one(self, impl, hook: str, **kwargs):
+        """One implementation, called directly; what it raises is named (``_failed``)."""
+        try:
+            return impl.function(*[kwargs[a] for a in impl.argnames])
+        except CellsheetError:
+            raise
+        except Exception as exc:
+            if _from_checks(exc):
+                raise
+            raise self._failed(impl.plugin_name, hook, exc) from exc
+
+    def _step_of(self, hook: str) -> int | None:
+        """The step a hook call belongs to (the clock advances before division)."""
+        if hook in ("cellsheet_setup", "cellsheet_finish"):
+            return None
+        if hook in ("cellsheet_division_gate", "cellsheet_division_place",
+                    "cellsheet_divided", "cellsheet_observe"):
+            return self.step_index
+        return self.step_index + 1
+
+    def _rule_label(self, name: str | None) -> str:
+        if name is None:
+            return "a rule"
+        rule = self.pm.get_plugin(name)
+        return f"rule '{name}'" + (f" ({rule_origin(rule)})" if rule is not None else "")
+
+    def _where(self, hook: str) -> str:
+        step = self._step_of(hook)
+        return (f"{hook} " + ("at set-up" if hook == "cellsheet_setup" else
+                              "at the end of the run" if step is None else f"at step {step}"))
+
+    def _failed(self, name: str | None, hook: str, exc: BaseException) -> RuleError:
+        """A rule's hook raised: one line naming the rule, where it comes from, the hook,
+        the step and the exception."""
+        text = str(exc).strip().splitlines()
+        what = type(exc).__name__ + (f": {text[0]}" if text else "")
+        if name is None:
+            name = self._culprit(hook, exc)
+        return RuleError(f"{self._rule_label(name)} failed in {self._where(hook)}: {what}",
+                         rule=name, hook=hook, step=self._step_of(hook))
+
+    def _bad(self, name: str, hook: str, got: str, expected: str) -> RuleError:
+        """A rule's hook returned what the hook cannot take."""
+        return RuleError(f"{self._rule_label(name)} returned {got} from {self._where(hook)}; "
+                         f"expected {expected}", rule=name, hook=hook,
+                         step=self._step_of(hook))
+
+    def _culprit(self, hook: str, exc: BaseException) -> str | None:
+        """Which implementation of ``hook`` an exception came from: the one whose code is on
+        its traceback (several rules of one class: the one that is ``self`` there)."""
+        codes: dict = {}
+        for impl in getattr(self.pm.hook, hook).get_hookimpls():
+            fn = getattr(impl.function, "__func__", impl.function)
+            code = getattr(fn, "__code__", None)
+            if code is not None:
+                codes.setdefault(code, []).append(impl)
+        tb = exc.__traceback__
+        while tb is not None:
+            impls = codes.get(tb.tb_frame.f_code)
+            if impls:
+                me = tb.tb_frame.f_locals.get("self")
+                for impl in impls:
+                    if len(impls) == 1 or self.pm.get_plugin(impl.plugin_name) is me:
+                        return impl.plugin_name
+            tb = tb.tb_next
+        return None
+
     def _impls(self, hook: str):
         """Implementations in the order pluggy itself calls them (tryfirst first, trylast last;
         get_hookimpls() lists them the other way round)."""
@@ -188,6 +296,7 @@ class Simulation:
     # -- the step ---------------------------------------------------------------------------
     def step(self) -> None:
         """Advance one time step through every phase."""
+        self._substeps = 0
         self._substep(self.dt, 0)
         self.step_index += 1
         if self.dividing:
@@ -206,11 +315,18 @@ class Simulation:
         pluggy's order, each timed under ``rule:NAME:HOOK``. ``firstresult`` stops at the
         first result that is not None, as pluggy does for such hooks."""
         if not self.profiling:
-            return getattr(self.pm.hook, hook)(**kwargs)
+            try:
+                return getattr(self.pm.hook, hook)(**kwargs)
+            except CellsheetError:
+                raise
+            except Exception as exc:
+                if _from_checks(exc):
+                    raise
+                raise self._failed(None, hook, exc) from exc
         clock, out = _time.perf_counter, []
         for impl in self._impls(hook):
             t = clock()
-            res = impl.function(*[kwargs[a] for a in impl.argnames])
+            res = self._call_one(impl, hook, **kwargs)
             self.profile[f"rule:{impl.plugin_name}:{hook[10:]}"] += clock() - t
             if firstresult and res is not None:
                 return res
@@ -231,6 +347,7 @@ class Simulation:
         half the size (at most ``run.max_halvings`` times)."""
         tissue, profile = self.tissue, self.profile
         clock = _time.perf_counter
+        self._substeps += 1
         geo = self.geometry
         self._compute(geo, self._step_needs, "geometry")
         self._sync_area(geo)
@@ -261,9 +378,9 @@ class Simulation:
         tissue.touch()
         try:
             self._guard(before, geo, dt)
-        except NumericalInstabilityError:
-            if not adaptive:
-                raise
+        except NumericalInstabilityError as exc:
+            if not adaptive or self._substeps + 2 > MAX_SUBSTEPS:
+                raise self._unstable(exc, dt, depth) from None
             for name, col in saved.items():
                 tissue[name] = col
             tissue.touch()
@@ -277,16 +394,22 @@ class Simulation:
 
     def _summed(self, hookname: str, n: int, geo: Geometry) -> np.ndarray:
         total = np.zeros((n, 2))
+        parts = self._drift_parts[hookname] = []  # kept to name a rule when the guard trips
         for impl in self._impls(hookname):
             t = _time.perf_counter()
-            out = impl.function(*[{"sim": self, "tissue": self.tissue, "geometry": geo}[a]
-                                  for a in impl.argnames])
+            out = self._call_one(impl, hookname, sim=self, tissue=self.tissue, geometry=geo)
             if out is not None:
-                out = np.asarray(out, dtype=np.float64)
-                if out.shape != (n, 2):
-                    raise PluginError(f"rule '{impl.plugin_name}' returned shape {out.shape} from "
-                                      f"{hookname}; expected ({n}, 2)")
-                total += out
+                try:
+                    arr = np.asarray(out)
+                except Exception as exc:  # ragged lists and the like
+                    raise self._bad(impl.plugin_name, hookname, _what(out, exc),
+                                    f"None or a ({n}, 2) array of real numbers") from None
+                # O(1): the dtype and the shape; finiteness is the guard's (named there)
+                if arr.shape != (n, 2) or arr.dtype.kind not in "fiu":
+                    raise self._bad(impl.plugin_name, hookname, _what(arr),
+                                    f"None or a ({n}, 2) array of real numbers")
+                total += arr
+                parts.append((impl.plugin_name, arr))
             if self.profiling:
                 self.profile[f"rule:{impl.plugin_name}:{hookname[10:]}"] += \
                     _time.perf_counter() - t
@@ -319,6 +442,49 @@ class Simulation:
             dm = np.zeros((n, 2))
         return dv, dm
 
+    def _unstable(self, exc: NumericalInstabilityError, dt: float, depth: int
+                  ) -> NumericalInstabilityError:
+        """The guard's error as it stands: with ``run.adaptive``, how far the step was
+        halved and why it gave up; for a non-finite value, the drift rule that returned one
+        for the cell (checked only now, per rule: the guard checked the sum)."""
+        cause = getattr(exc, "cause", None)
+        if cause is None:
+            return exc
+        parts = [cause]
+        run = self.scene.run
+        if run.adaptive:
+            if depth >= run.max_halvings:
+                parts.append(f"run.adaptive halved this step {depth} times (run.max_halvings) "
+                             f"down to dt = {dt:.3g} hr and it still failed: reduce run.dt")
+            else:
+                parts.append(f"run.adaptive gave up: this step took {self._substeps} "
+                             f"substeps (its budget is {MAX_SUBSTEPS}), halved {depth} times "
+                             f"down to dt = {dt:.3g} hr: reduce run.dt")
+        elif exc.hint:
+            parts.append(exc.hint)
+        if exc.column and exc.cell is not None:
+            parts.append(self._non_finite_source(exc.cell))
+        return NumericalInstabilityError("; ".join(p for p in parts if p), step=exc.step,
+                                         cell=exc.cell)
+
+    def _non_finite_source(self, cell: int) -> str:
+        rows = np.flatnonzero(self.tissue.ids == cell)
+        if not len(rows):
+            return ""
+        row, named = int(rows[0]), []
+        for hook, parts in self._drift_parts.items():
+            for name, arr in parts:
+                if row < len(arr) and not np.isfinite(arr[row]).all():
+                    named.append(f"{self._rule_label(name)} returned {arr[row].tolist()} for "
+                                 f"it from {hook}")
+        if named:
+            return ", ".join(named)
+        others = [f"{h[10:]} ({', '.join(providers(self.pm, h))})" for h in
+                  ("cellsheet_integrate", "cellsheet_advance", "cellsheet_constrain")
+                  if providers(self.pm, h)]
+        return ("every drift was finite for it, so it came from " + ", ".join(others) +
+                " or a division hook of the step before")
+
     def _guard(self, before: np.ndarray, geo: Geometry, dt: float) -> None:
         """Fail clearly (step, cell, cause) on non-finite state or a jump larger than a
         fraction of the smallest cell's radius."""
@@ -347,15 +513,23 @@ class Simulation:
             if needs:
                 self._compute(geo, needs, "division:geometry")
             t = clock()
-            allowed = impl.function(*[{"sim": self, "tissue": tissue, "geometry": geo,
-                                       "candidates": candidates}[a] for a in impl.argnames])
+            allowed = self._call_one(impl, "cellsheet_division_gate", sim=self, tissue=tissue,
+                                     geometry=geo, candidates=candidates)
             if self.profiling:
                 self.profile[f"rule:{impl.plugin_name}:division_gate"] += clock() - t
-            allowed = np.asarray(allowed, dtype=bool)
-            if allowed.shape != mask.shape:
-                raise PluginError(f"rule '{impl.plugin_name}' returned a gate of shape "
-                                  f"{allowed.shape}; expected ({len(tissue)},)")
-            mask &= allowed
+            expected = f"a boolean mask of shape ({len(tissue)},)"
+            try:
+                arr = np.asarray(allowed)
+            except Exception as exc:
+                raise self._bad(impl.plugin_name, "cellsheet_division_gate",
+                                _what(allowed, exc), expected) from None
+            if arr.shape != mask.shape:
+                raise self._bad(impl.plugin_name, "cellsheet_division_gate",
+                                f"a gate of shape {arr.shape}", expected)
+            if arr.dtype.kind not in "biu":  # strings would all read as true
+                raise self._bad(impl.plugin_name, "cellsheet_division_gate", _what(arr),
+                                expected)
+            mask &= arr if arr.dtype.kind == "b" else arr.astype(bool)
             candidates = np.flatnonzero(mask)
             if not len(candidates):
                 return
@@ -364,11 +538,45 @@ class Simulation:
         self._compute(geo, self._plan_get("place_needs"), "division:geometry")
         daughters_at = self._hook("cellsheet_division_place", True, sim=self, tissue=tissue,
                                   geometry=geo, mothers=mothers)
-        daughters_at = np.asarray(daughters_at, dtype=np.float64).reshape(len(mothers), 2)
+        daughters_at = self._checked_daughters(daughters_at, mothers, geo)
         self.boundary.wrap(daughters_at)
         daughters = tissue.divide(mothers, daughters_at, self.time)
         self._hook("cellsheet_divided", sim=self, tissue=tissue, mothers=mothers,
                    daughters=daughters)
+
+    def _checked_daughters(self, out, mothers: np.ndarray, geo: Geometry) -> np.ndarray:
+        """The placement's result as (k, 2) positions, or a ``RuleError`` naming what is
+        wrong: no result, not real numbers, the wrong size, not finite, or a daughter further
+        than FAR_FROM_MOTHER radii from its mother (when the mother's area is known)."""
+        hook, k = "cellsheet_division_place", len(mothers)
+        name = (providers(self.pm, hook) or [None])[0]
+        expected = f"finite ({k}, 2) daughter positions, one per mother"
+        try:
+            arr = None if out is None else np.asarray(out)
+        except Exception as exc:
+            raise self._bad(name, hook, _what(out, exc), expected) from None
+        if arr is None or arr.dtype.kind not in "fiu" or arr.size != 2 * k:
+            raise self._bad(name, hook, "None" if arr is None else _what(arr), expected)
+        pos = np.asarray(out, dtype=np.float64).reshape(k, 2)
+        tissue = self.tissue
+        finite = np.isfinite(pos).all(axis=1)
+        if not finite.all():
+            j = int(np.flatnonzero(~finite)[0])
+            raise self._bad(name, hook, f"{pos[j].tolist()} for the daughter of cell "
+                            f"{int(tissue.ids[mothers[j]])}", expected)
+        d = pos - tissue.position[mothers]
+        h = self.boundary.height
+        d[:, 1] -= h * np.round(d[:, 1] / h)  # minimum image across the seam
+        area = geo.areas[mothers] if "areas" in geo.__dict__ else tissue["area"][mothers]
+        reach = FAR_FROM_MOTHER * np.sqrt(np.maximum(area, 0.0) / np.pi)
+        far = np.hypot(d[:, 0], d[:, 1]) > reach  # False where the area is not known (NaN)
+        if far.any():
+            j = int(np.flatnonzero(far)[0])
+            raise self._bad(name, hook, f"a daughter {float(np.hypot(*d[j])):.3g} µm from its "
+                            f"mother, cell {int(tissue.ids[mothers[j]])}, at {pos[j].tolist()}",
+                            f"daughters within {FAR_FROM_MOTHER:g} x the mother's radius "
+                            f"√(A/π) = {float(reach[j]) / FAR_FROM_MOTHER:.3g} µm of it")
+        return pos
 
     # -- observers --------------------------------------------------------------------------
     def _due_observers(self, final: bool = False):
@@ -396,7 +604,8 @@ class Simulation:
         clock = _time.perf_counter
         for impl, _ in due:
             t = clock()
-            self._call([impl], sim=self, tissue=self.tissue, geometry=geo)
+            self._call_one(impl, "cellsheet_observe", sim=self, tissue=self.tissue,
+                           geometry=geo)
             if self.profiling:
                 self.profile[f"rule:{impl.plugin_name}:observe"] += clock() - t
 
@@ -510,7 +719,7 @@ class Simulation:
     def finish(self) -> None:
         if not self._finished:
             self._finished = True
-            self.pm.hook.cellsheet_finish(sim=self)
+            self._hook("cellsheet_finish", sim=self)
 
     def __enter__(self):
         return self

@@ -357,3 +357,47 @@ def test_runs_not_done_are_left_out(tiny_ensembles, tmp_path):
     (fam,) = discover([ens])
     assert [len(c.files) for c in fam.conditions] == [2, 2, 2, 1]
     assert fam.conditions[3].files == [ens / "c03_r00.h5"]
+
+
+def test_side_by_side_tables(conditions, tmp_path):
+    """Two tables row by row, with the rows whose flag differs marked."""
+    from cellsheet.analysis.comparison import write_side_by_side
+
+    rows, info = comparison_table(conditions)
+    write_table(rows, info, tmp_path / "a")
+    slow = [ConditionRuns(c.name, c.label, c.scene,
+                          [_run(s, speed=0.9 if c.name == "R_d/c01" else 2.5, border_slope=2.5,
+                                n_end=3000, bulk_speed=2) for s in (11, 12, 13)])
+            for c in conditions]
+    rows_b, info_b = comparison_table(slow)
+    write_table(rows_b, info_b, tmp_path / "b")
+    out = write_side_by_side(tmp_path / "a" / "results_table.csv",
+                             tmp_path / "b" / "results_table.csv", tmp_path / "c.md",
+                             ("dt", "dt/2"))
+    text = out.read_text()
+    steady = next(line for line in text.splitlines() if "steady ⟨v̄⟩: mean" in line)
+    assert "2.5 ± 0" in steady and "0.9 ± 0" in steady and steady.endswith("| **no** |")
+    border = next(line for line in text.splitlines() if "border speed: slope" in line)
+    assert border.endswith("| yes |")
+    assert "dt: 33 of 33 rows agree" in text
+
+
+def test_the_paper_targets_cover_every_row():
+    """examples/targets/paper.toml holds a target for every row of the table (named after it,
+    or NAME_*), and the calibration subset uses the same criteria."""
+    from cellsheet.calibration import load_targets
+
+    paper = load_targets(ROOT / "examples" / "targets" / "paper.toml", SCENE)
+    names = {t.name for t in paper.targets}
+    alias = {"speed_peak": "speed_peak_excess"}
+    missing = [k for k in PAPER if alias.get(k, k) not in names
+               and not any(n.startswith(k + "_") for n in names)]
+    assert not missing
+    sub = load_targets(ROOT / "examples" / "targets" / "calibration.toml", SCENE)
+    def criterion(t):
+        return t.criterion(), t.condition, t.relation, t.other
+
+    by = {t.name: t for t in paper.targets}
+    shared = [t for t in sub.targets if t.name in by]
+    assert len(shared) >= 25
+    assert all(criterion(t) == criterion(by[t.name]) for t in shared)

@@ -412,7 +412,9 @@ def test_non_finite_state_stops_clearly():
     sim = cellsheet.Simulation(scene(), rules=[Blowup(cell=7)])
     with pytest.raises(NumericalInstabilityError,
                        match=r"^numerical instability at step 1, cell 7: velocity became "
-                             r"non-finite$") as err:
+                             r"non-finite; rule 'blowup' \(class test_hard_cases\.Blowup\) "
+                             r"returned \[inf, 0\.0\] for it from cellsheet_velocity_drift$"
+                       ) as err:
         sim.step()
     assert (err.value.step, err.value.cell) == (1, 7)
 

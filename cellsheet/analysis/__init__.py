@@ -7,6 +7,8 @@
 - ``profiles``: binned profiles over normalised x (A(x), |γ6(x)|, N±(x), P(s±)(x), speed);
 - ``series``: N_t, v̄(t), x_b(t), the border speed, velocity and motility fields;
 - ``ensemble_stats``: ⟨·⟩ over runs with the standard deviation and standard error;
+- ``rundata``: ``load_run`` -> ``RunData``, what the table and the calibrator read from a
+  run file;
 - ``comparison``: the paper-against-cellsheet table (``PAPER``, per-run metrics,
   ``comparison_table``, ``write_table``; docs/results.md).
 
@@ -23,6 +25,7 @@ from .profiles import (NBINS, Profiles, bin_centres, bin_index, binned_count, bi
 from .series import (BORDER_FIT_START, Field, LineFit, TimeSeries, border_speed, time_series,
                      vector_field)
 from .snapshot import Snapshot, frames_at, load_snapshot, nearest_frame, run_boundary
+from .rundata import RunData, load_run
 
 __all__ = ["PERIPHERAL_AREA", "NBINS", "BORDER_FIT_START", "Polarity", "Profiles", "TimeSeries",
            "LineFit", "Field", "EnsembleStats", "Snapshot", "hexatic_order", "polarity",
@@ -32,4 +35,4 @@ __all__ = ["PERIPHERAL_AREA", "NBINS", "BORDER_FIT_START", "Polarity", "Profiles
            "on_common_times", "histogram_stats", "load_snapshot", "nearest_frame", "frames_at",
            "run_boundary", "PAPER", "Births", "ConditionRuns", "DirectorStats", "Row",
            "Windows", "births", "comparison_table", "director_stats", "run_births",
-           "write_table"]
+           "write_table", "RunData", "load_run"]

@@ -997,3 +997,46 @@ def write_table(rows: list[Row], info: dict, figdir) -> tuple[Path, Path]:
                          "" if not np.isfinite(r.std) else repr(float(r.std)), r.n, r.flag,
                          r.detail])
     return md, csv_path
+
+
+def _read_table(path) -> list[dict]:
+    with open(path, newline="", encoding="utf-8") as fh:
+        return list(csv.DictReader(fh))
+
+
+def _ours_from_csv(r: dict) -> str:
+    if not r["mean"]:
+        return "—"
+    mean = float(r["mean"])
+    s = f"{mean:.3g}"
+    if r["std"]:
+        s += f" ± {float(r['std']):.2g}"
+    return s + f" (n = {r['n']})"
+
+
+def write_side_by_side(table_a, table_b, out, labels=("A", "B")) -> Path:
+    """Two results tables (their CSV files) row by row: each row's value and flag under both,
+    and whether the flag is the same (e.g. the same ensembles at Δt and at Δt/2)."""
+    a, b = _read_table(table_a), _read_table(table_b)
+    by_b = {r["key"]: r for r in b}
+    la, lb = labels
+    lines = [f"| # | quantity | criterion | {la} | flag | {lb} | flag | same flag |",
+             "|---|---|---|---|---|---|---|---|"]
+    changed = 0
+    for k, r in enumerate(a, 1):
+        o = by_b.get(r["key"])
+        same = o is not None and o["flag"] == r["flag"]
+        changed += not same
+        cells = [str(k), r["quantity"], r["criterion"], _ours_from_csv(r), r["flag"],
+                 _ours_from_csv(o) if o else "—", o["flag"] if o else "—",
+                 "yes" if same else "**no**"]
+        lines.append("| " + " | ".join(_cell(c) for c in cells) + " |")
+    agree_a = sum(r["flag"] == "agrees" for r in a)
+    agree_b = sum(r["flag"] == "agrees" for r in b)
+    head = ["<!-- written by `cellsheet figures --compare` (cellsheet.analysis.comparison) -->",
+            "", f"{la}: {agree_a} of {len(a)} rows agree; {lb}: {agree_b} of {len(b)}; "
+            f"{changed} flag{'s' * (changed != 1)} differ between the two.", ""]
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text("\n".join(head + lines) + "\n", encoding="utf-8")
+    return out

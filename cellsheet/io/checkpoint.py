@@ -35,6 +35,7 @@ import numpy as np
 
 from ..errors import OutputError
 from ..hooks import Rule, hookimpl
+from .integrity import check_readable
 
 FORMAT = 2  # /checkpoint attribute "format": 2 = two checksummed slots and a pointer
 SLOTS = ("slot0", "slot1")
@@ -258,6 +259,7 @@ def load_resume_state(path) -> tuple[dict | None, str, int, str]:
         raise OutputError(f"cannot resume: {path} is not a file")
     if not h5py.is_hdf5(path):
         raise OutputError(f"cannot resume from {path}: not an HDF5 file")
+    check_readable(path, "cannot resume from", metadata=True)  # truncated or malformed: refuse
     try:
         with h5py.File(path, "r", libver="latest", swmr=True) as h5:
             scene_text = h5.attrs["scene"]

@@ -19,6 +19,7 @@ import numpy as np
 
 from ..errors import OutputError
 from ..hooks import Rule, hookimpl
+from .integrity import check_readable, live_writer
 from .lock import FileLock
 from .space import abandon, chunk_growth, held_stderr, lack_of_space
 
@@ -31,11 +32,18 @@ def check_output_path(path) -> Path:
     if p.suffix.lower() == ".png":
         raise OutputError(f"output {p} ends in .png: give the HDF5 file (e.g. "
                           f"{p.with_suffix('.h5')}); its figure is written beside it")
-    if p.is_dir():
-        raise OutputError(f"output {p} is a directory; give a file name")
     if len(p.name.encode()) > 250:
         raise OutputError(f"output file name is too long ({len(p.name.encode())} bytes; "
                           "at most 250)")
+    for part in p.parent.parts:  # checked before any system call, which would only fail
+        if len(part.encode()) > 255:
+            raise OutputError(f"output {p}: the directory name {part[:20]}... is too long "
+                              f"({len(part.encode())} bytes; at most 255)")
+    try:
+        if p.is_dir():
+            raise OutputError(f"output {p} is a directory; give a file name")
+    except OSError as exc:
+        raise OutputError(f"output {p}: {exc.strerror or exc}") from None
     return p
 
 
@@ -311,20 +319,53 @@ class RunFile:
 
     def __init__(self, path):
         self.path = Path(path)
+        check_readable(self.path)  # a truncated file would hang HDF5's SWMR reader
         try:
             self.h5 = h5py.File(self.path, "r", libver="latest", swmr=True)
         except OSError as exc:
             raise OutputError(f"cannot read {self.path}: {exc}") from None
         if "frames" not in self.h5 or "cells" not in self.h5:
             raise OutputError(f"{self.path} is not a cellsheet output file")
+        problem = None if live_writer(self.path) else self._index_problem()  # else mid-write
+        if problem:
+            self.h5.close()
+            raise OutputError(f"{self.path}: its frame index is corrupt ({problem})")
+
+    def _index_problem(self) -> str | None:
+        """What makes the frame index unusable (lengths, kinds, rows beyond the cells)."""
+        try:
+            index = {name: self.h5["frames/" + name] for name in FRAME_FIELDS}
+            rows = min(self.h5["cells/" + name].shape[0] for name in CELL_FIELDS)
+        except KeyError as exc:
+            return f"missing {exc}"
+        if len({ds.shape for ds in index.values()}) != 1 or index["step"].ndim != 1:
+            return "frames/step, time, offset and count differ in length"
+        for name in ("step", "offset", "count"):
+            if index[name].dtype.kind not in "iu":
+                return f"frames/{name} holds {index[name].dtype}, not integers"
+        offset, count = index["offset"][:], index["count"][:]
+        bad = (count < 0) | (offset < 0) | (offset + count > rows)
+        if bad.any():
+            k = int(bad.argmax())
+            return (f"frame {k} claims cell rows {int(offset[k])} to "
+                    f"{int(offset[k]) + int(count[k])}, the file holds {rows}")
+        return None
 
     @property
     def scene(self) -> str:
-        return self.h5.attrs["scene"]
+        scene = self.h5.attrs.get("scene")
+        if not isinstance(scene, str):
+            raise OutputError(f"{self.path} has no stored scene" if scene is None else
+                              f"{self.path}: its stored scene is {type(scene).__name__}, "
+                              "not text")
+        return scene
 
     @property
     def seed(self) -> int:
-        return int(self.h5.attrs["seed"])
+        try:
+            return int(self.h5.attrs["seed"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise OutputError(f"{self.path}: no usable stored seed ({exc})") from None
 
     @property
     def steps(self) -> np.ndarray:

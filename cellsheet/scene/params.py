@@ -78,7 +78,7 @@ def _describe(value: Any) -> str:
     if isinstance(value, bool):
         return f"a boolean ({str(value).lower()})"
     if isinstance(value, str):
-        return f"a string ({value!r})"
+        return f"a string ({value!r})" if len(value) <= 60 else f"a string ({value[:40]!r}...)"
     if isinstance(value, dict):
         return "a table"
     if isinstance(value, list):

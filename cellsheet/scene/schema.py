@@ -11,7 +11,7 @@ from .params import param
 
 @attrs.frozen
 class RunConfig:
-    seed: int = param(1, min=0, doc="root of the run's SeedSequence")
+    seed: int = param(1, min=0, max=2**63 - 1, doc="root of the run's SeedSequence")
     dt: float = param(0.01, unit="hr", min=0.0, strict_min=True,
                       doc="time step", source="paper: Δt = 0.01 hr")
     steps: int = param(10000, min=0, doc="number of steps", source="paper: 10⁴ steps")
@@ -93,6 +93,7 @@ class RuleConfig:
     enabled: bool
     params: Any  # the rule's own attrs Params instance
     table: dict  # the table as resolved (defaults filled), for the output file
+    provider: str = ""  # the distribution chosen when several publish the name
 
 
 @attrs.frozen
