@@ -327,8 +327,9 @@ def test_figures_write_every_row(tiny_ensembles, tmp_path):
     assert list(got) == list(PAPER)
     # every comparison across conditions found its conditions and was computed
     for key in ("mean_area_t0", "area_ratio", "steady_speed", "border_speed", "rd_growth",
-                "rd_area", "beta_speed", "beta_border", "kappa0_bulk_speed", "kappa0_area",
-                "kappa0_hexatic", "defects_bulk", "director_bulk"):
+                "rd_area", "rd_speed", "rd_border", "beta_speed", "beta_border",
+                "beta_population", "kappa0_bulk_migration", "kappa0_area", "kappa0_hexatic",
+                "defects_bulk", "director_bulk"):
         assert got[key]["flag"] in ("agrees", "differs"), key
         assert got[key]["mean"] and np.isfinite(float(got[key]["mean"])), key
     assert got["rd_growth"]["n"] == "2" and "sweeps/c01" in got["rd_growth"]["condition"]
