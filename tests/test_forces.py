@@ -210,3 +210,23 @@ def test_drift_terms_directly():
     np.testing.assert_allclose(Propulsion(Propulsion.Params(kappa=2.5))
                                .cellsheet_velocity_drift(t), 2.5 * t.motility)
     assert Propulsion(Propulsion.Params(kappa=0.0)).cellsheet_velocity_drift(t) is None
+
+
+def test_equilibrium_area_sets_the_attraction():
+    """A_eq: U1 is chosen so the nearest-neighbour force of a hexagonal lattice of that area
+    vanishes (and only there: compressed pushes, stretched pulls); with U1 too, or an A_eq
+    whose neighbours sit inside a + r_a, it is an error naming the key."""
+    from cellsheet.errors import SceneError
+    from cellsheet_rules.forces import LATTICE_RATIO, PairPotential
+
+    rule = PairPotential(PairPotential.Params(U0=150.0, r_a=0.4, A_eq=9.0))
+    d = lambda A: LATTICE_RATIO * np.sqrt(A / np.pi)
+    assert rule.lattice_pair_force(d(9.0), 9.0) == pytest.approx(0.0, abs=1e-9)
+    assert rule.lattice_pair_force(d(8.0), 8.0) > 0 > rule.lattice_pair_force(d(10.0), 10.0)
+    # the same force as the paper's U1 form with that U1
+    plain = PairPotential(PairPotential.Params(U0=150.0, r_a=0.4, U1=rule.U1))
+    assert plain.lattice_pair_force(3.1, 11.0) == rule.lattice_pair_force(3.1, 11.0)
+    with pytest.raises(SceneError, match="not both"):
+        PairPotential(PairPotential.Params(U0=150.0, U1=3.0, A_eq=9.0))
+    with pytest.raises(SceneError, match="lower r_a"):
+        PairPotential(PairPotential.Params(U0=150.0, r_a=2.0, A_eq=9.0))

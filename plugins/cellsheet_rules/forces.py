@@ -11,6 +11,7 @@ from __future__ import annotations
 import attrs
 import numpy as np
 
+from cellsheet.errors import SceneError
 from cellsheet.geometry import sum_per_cell
 from cellsheet.hooks import Rule, hookimpl
 from cellsheet.scene import param
@@ -81,21 +82,56 @@ class PairPotential(Rule):
         r_a: float = param(1.5, unit="µm", min=0.0,
                            doc="gap r_a between the repulsive scale a(A) and the onset of "
                                "attraction", source="chosen (see docs/parameters.md)")
+        A_eq: float = param(0.0, unit="µm²", min=0.0,
+                            doc="instead of U1: the cell area at which a hexagonal lattice "
+                                "balances (U1 is then set from U0, r_a and it; 0: use U1)",
+                            source="chosen (see docs/parameters.md)")
+
+    def __init__(self, params=None):
+        super().__init__(params)
+        p = self.params
+        self.U1 = p.U1  # the attraction constant in use
+        if p.A_eq > 0.0:
+            if p.U1 != type(p)().U1:
+                raise SceneError("give U1 or A_eq, not both (A_eq sets U1)",
+                                 key="rules.pair_potential.A_eq")
+            self.U1 = attraction_for(p.A_eq, p.U0, p.r_a)
 
     def lattice_pair_force(self, r, area):
         """For ``cellsheet check``: the radial force (positive = push) on a cell of Voronoi
         area ``area`` from a neighbour at distance ``r``."""
         p = self.params
         return pair_force(np.asarray(r, dtype=np.float64),
-                          np.sqrt(np.asarray(area, dtype=np.float64) / np.pi), p.U0, p.U1, p.r_a)
+                          np.sqrt(np.asarray(area, dtype=np.float64) / np.pi), p.U0, self.U1,
+                          p.r_a)
 
     @hookimpl
     def cellsheet_velocity_drift(self, tissue, geometry):
         nb = geometry.neighbours
         p = self.params
         # compiled; the same numbers as pair_force_numpy (tested)
-        return pair_force_sum(nb.i, nb.separation, geometry.areas, p.U0, p.U1, p.r_a,
+        return pair_force_sum(nb.i, nb.separation, geometry.areas, p.U0, self.U1, p.r_a,
                               len(tissue))
+
+
+# nearest-neighbour distance over a(A) on a hexagonal lattice, at every density:
+# d = √(2A/√3), a = √(A/π)
+LATTICE_RATIO = float(np.sqrt(2.0 * np.pi / np.sqrt(3.0)))
+
+
+def attraction_for(area: float, U0: float, r_a: float) -> float:
+    """U₁ that makes the pair force between nearest neighbours of a hexagonal lattice of cells
+    of area ``area`` vanish: the repulsion 2U₀(d/a²)e^{-(d/a)²} equals the attraction
+    2U₁(d − a − r_a)."""
+    a = float(np.sqrt(area / np.pi))
+    d = LATTICE_RATIO * a
+    stretch = d - a - r_a
+    if stretch <= 0.0:
+        raise SceneError(f"no U1 balances a lattice of {area:g} µm² cells: its neighbours sit "
+                         f"{d:.3g} µm apart, inside a(A) + r_a = {a + r_a:.3g} µm, where "
+                         f"nothing attracts; lower r_a below {d - a:.3g} µm or raise A_eq",
+                         key="rules.pair_potential.A_eq")
+    return float(pair_force(np.array([d]), np.array([a]), U0, 0.0, r_a)[0] / (2.0 * stretch))
 
 
 def pair_force_numpy(i, sep, areas, U0, U1, r_a, n):
