@@ -486,7 +486,8 @@ class Plan:
 
 def plan_calibration(scene, targets, params, *, runs: int, out, horizon: float | None = None,
                      overrides=(), seed: int = 0, in_flight: int = DEFAULT_IN_FLIGHT,
-                     startup: int = DEFAULT_STARTUP, keep_runs: bool = False) -> Plan:
+                     startup: int = DEFAULT_STARTUP, keep_runs: bool = False,
+                     need_params: bool = True) -> Plan:
     """Check everything (scene, targets, parameter ranges) and fix the study's settings;
     nothing is run. ``params``: ``"KEY=LO:HI[:log]"`` strings or ``Param``."""
     from .ensemble import run_seeds
@@ -511,7 +512,7 @@ def plan_calibration(scene, targets, params, *, runs: int, out, horizon: float |
     base = load_scene(scene_path, list(overrides))
     values = dotted_items(scene_to_dict(base))
     parsed = [p if isinstance(p, Param) else parse_param(p, values) for p in params]
-    if not parsed:
+    if not parsed and need_params:
         raise CalibrationError("give at least one --param KEY=LO:HI")
     keys = [p.key for p in parsed]
     dup = sorted({k for k in keys if keys.count(k) > 1})
@@ -1014,6 +1015,7 @@ def plot_study(plan: Plan, rows: list[dict], path: Path) -> Path:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     done = [r for r in rows if r["state"] == "complete"]
     n = 1 + len(plan.params)
@@ -1055,13 +1057,18 @@ def plot_study(plan: Plan, rows: list[dict], path: Path) -> Path:
                     p.high + 0.02 * (p.high - p.low) if not p.log else p.high * 1.05)
         if p.log:
             ax.set_xscale("log")
+            # a range of less than a decade: plain numbers at a few ticks, none of the
+            # overlapping "2×10⁰ 3×10⁰" labels matplotlib gives minor ticks
+            ax.xaxis.set_major_locator(matplotlib.ticker.LogLocator(subs=(1.0, 2.0, 5.0)))
+            ax.xaxis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
+            ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         if positive:
             ax.set_yscale("log")
         ax.set_title(f"loss against {p.key.rsplit('.', 1)[-1]}", fontsize=10)
     for ax in flat[n:]:
         ax.set_visible(False)
     fig.suptitle(f"cellsheet calibrate: {Path(plan.scene).name}, {len(rows)} trials", fontsize=11)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.35 / (3.6 * nrows)))  # room for the title
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
@@ -1103,6 +1110,73 @@ def calibrate(scene, targets, params, *, trials: int, runs: int, out,
     result = run_calibration(plan, trials, client=client, scheduler=scheduler,
                              workers=workers, progress=progress)
     return attrs.evolve(result, files=tuple(write_outputs(plan, result.study)))
+
+
+# -- the loss of one scene ---------------------------------------------------------------------
+@attrs.frozen
+class Score:
+    """The loss of a scene as it is (``score_scene``): the same runs, seeds and terms as a
+    trial of ``cellsheet calibrate`` with these settings."""
+
+    loss: float
+    values: dict  # target name -> ensemble value
+    terms: dict  # target name -> its term of the loss
+    criteria: dict  # target name -> its criterion, as text
+    runs: int
+    seconds: float
+
+
+def score_scene(scene, targets, *, runs: int, horizon: float | None = None, overrides=(),
+                workers: int | None = None) -> Score:
+    """Run ``runs`` seeds of every condition of ``targets`` on ``scene`` (with ``overrides``)
+    and score them: run k has the seed of run k of a calibration trial, so a trial's values
+    given as ``overrides`` reproduce its loss, and more runs measure how much it owes to
+    its seeds. A run that fails raises ``CalibrationError`` naming it."""
+    import tempfile
+    from concurrent.futures import ProcessPoolExecutor
+
+    with tempfile.TemporaryDirectory(prefix="cellsheet-score-") as tmp:
+        plan = plan_calibration(scene, targets, [], runs=runs, out=tmp, horizon=horizon,
+                                overrides=overrides, need_params=False)
+        specs = {}
+        for cond in plan.targets.conditions:
+            for k in range(plan.runs):
+                specs[(cond, k)] = {"scene": plan.scene_text, "source": plan.scene,
+                                    "base_dir": str(Path(plan.scene).parent),
+                                    "overrides": run_overrides(plan, {}, cond, k),
+                                    "h5": str(Path(tmp) / (_run_name(cond, k) + ".h5"))}
+        start = time.perf_counter()
+        n = max(1, min(len(specs), workers or os.cpu_count() or 1))
+        with ProcessPoolExecutor(n) as pool:
+            got = dict(zip(specs, pool.map(run_one, specs.values())))
+    for (cond, k), r in got.items():
+        if r["status"] != "done":
+            raise CalibrationError(f"{_run_name(cond, k)} (condition {cond}, seed "
+                                   f"{plan.seeds[k]}): {r['error']}")
+    loss, values, error = evaluate(plan.targets, {key: (r["metrics"] or {})
+                                                  for key, r in got.items()}, plan.runs)
+    if error is not None:
+        raise CalibrationError(error)
+    tg = plan.targets.targets
+    return Score(loss, values, {t.name: t.term(values[t.name]) for t in tg},
+                 {t.name: t.criterion() for t in tg}, plan.runs,
+                 round(time.perf_counter() - start, 1))
+
+
+def score_cli(args) -> int:
+    """``cellsheet score`` (the parser is in cellsheet.cli)."""
+    if args.workers is not None and args.workers < 1:
+        raise CalibrationError("--workers must be >= 1")
+    s = score_scene(args.scene, args.targets, runs=args.runs, horizon=args.horizon,
+                    overrides=args.set, workers=args.workers)
+    print(f"loss {s.loss:.4g} ({s.runs} run{'s' * (s.runs != 1)} per condition, "
+          f"{s.seconds:.0f} s)")
+    width = max(len(k) for k in s.values)
+    for name, v in s.values.items():
+        term = s.terms[name]
+        print(f"  {name:<{width}}  {_fmt(v):>8}  target {s.criteria[name]:<18}"
+              + (f"  term {term:.3g}" if term > 0 else ""))
+    return 0
 
 
 # -- command line -----------------------------------------------------------------------------

@@ -1,5 +1,5 @@
 """Command line: ``cellsheet run``, ``cellsheet plugins``, ``cellsheet ensemble``, ``cellsheet figures``,
-``cellsheet accuracy``, ``cellsheet calibrate``.
+``cellsheet accuracy``, ``cellsheet calibrate``, ``cellsheet score``.
 
 Every error a user can cause ends in one line on stderr and a non-zero exit; set
 CELLSHEET_DEBUG=1 to see a traceback instead.
@@ -121,6 +121,18 @@ def _parser() -> argparse.ArgumentParser:
     cal.add_argument("--keep-runs", action="store_true",
                      help="keep every run's HDF5 file (default: only its metrics)")
     cal.add_argument("-q", "--quiet", action="store_true", help="no progress bar or summary")
+
+    sco = sub.add_parser("score", help="the loss of a scene as it is on a targets file (the "
+                                       "runs and seeds of a calibration trial)")
+    sco.add_argument("scene", help="scene TOML file")
+    sco.add_argument("--targets", required=True, metavar="TARGETS.toml",
+                     help="the targets: observable, value and tolerance each")
+    sco.add_argument("--runs", type=int, required=True, help="seeds per condition")
+    sco.add_argument("--horizon", type=float, metavar="HR",
+                     help="simulated time of every run, hr (default: the scene's run.steps)")
+    sco.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                     help="override a scene value for every run")
+    sco.add_argument("--workers", type=int, help="worker processes (default: one per core)")
     return p
 
 
@@ -177,6 +189,10 @@ def _main(argv=None) -> int:
             from .calibration import run_cli
 
             return run_cli(args)
+        if args.command == "score":
+            from .calibration import score_cli
+
+            return score_cli(args)
     except CellsheetError as exc:
         print(f"cellsheet: error: {exc}", file=sys.stderr)
         if getattr(exc, "abandon_process", False):

@@ -139,6 +139,42 @@ def test_outputs(recovered):
     assert len([p for p in runs if p.suffix == ".json"]) == 10
 
 
+def test_score_reproduces_a_trials_loss(recovered, capsys):
+    """`cellsheet score` with a trial's value given as --set runs what the trial ran (its
+    seeds, its horizon) and gets its loss to the last bit."""
+    result, value, _ = recovered
+    best = result.best
+    args = ["score", str(SCENE), "--targets", result.plan.targets.path, "--runs", "1",
+            "--horizon", str(HORIZON), "--workers", "1"]
+    for o in [*SMALL, f"{U0}={best.params[U0]!r}"]:
+        args += ["--set", o]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert out.startswith(f"loss {best.value:.4g} (1 run per condition")
+    from cellsheet.calibration import _fmt, score_scene
+
+    line = next(x for x in out.splitlines() if x.split()[0] == "speed")
+    assert line.split()[1] == _fmt(best.user_attrs["targets"]["speed"])
+
+    s = score_scene(SCENE, result.plan.targets, runs=1, horizon=HORIZON, workers=1,
+                    overrides=[*SMALL, f"{U0}={best.params[U0]!r}"])
+    assert s.loss == best.value and s.values["speed"] == best.user_attrs["targets"]["speed"]
+
+
+def test_score_names_a_failed_run(tmp_path, capsys):
+    targets = write(tmp_path / "t.toml", "[targets.speed]\nobservable = 'steady_speed'\n"
+                                         "value = 1\ntolerance = 1\n")
+    # far past the semi-implicit limit: the step guard stops the run
+    args = ["score", str(SCENE), "--targets", str(targets), "--runs", "1", "--horizon", "0.2",
+            "--workers", "1", "--set", "rules.pair_potential.U0=1e6"]
+    for o in SMALL:
+        args += ["--set", o]
+    assert main(args) == 6
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("cellsheet: error: base_r00 (condition base, "
+                                               "seed ") and "numerical instability" in err[0]
+
+
 def test_rerun_with_other_targets_is_refused(recovered, tmp_path):
     result, value, _ = recovered
     other = write(tmp_path / "t.toml", f"[targets.speed]\nobservable = 'steady_speed'\n"
