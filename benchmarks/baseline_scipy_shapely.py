@@ -151,6 +151,17 @@ def pair_force(r, a, U0, U1, r_a):
     return repel - np.where(stretch > 0, 2.0 * U1 * stretch, 0.0)
 
 
+def attraction_constant(q) -> float:
+    """U₁ of the pair_potential parameters ``q``: as given, or, with ``A_eq`` > 0, the U₁ at
+    which nearest neighbours of a hexagonal lattice of cells of area A_eq feel no force
+    (spacing d = √(2A/√3), a = √(A/π))."""
+    if getattr(q, "A_eq", 0.0) <= 0.0:
+        return q.U1
+    d = np.sqrt(2.0 * q.A_eq / np.sqrt(3.0))
+    a = np.sqrt(q.A_eq / np.pi)
+    return float(pair_force(d, a, q.U0, 0.0, q.r_a) / (2.0 * (d - a - q.r_a)))
+
+
 class BaselineSim:
     """The reference model on plain arrays. ``params`` maps rule name -> its parameters (an
     attrs instance with the scene's values); a missing rule contributes nothing."""
@@ -205,7 +216,7 @@ class BaselineSim:
             q = p["pair_potential"]
             r = np.hypot(*tess.separation.T)
             a = np.sqrt(np.maximum(tess.areas, 0.0) / np.pi)[tess.i]
-            f = pair_force(r, a, q.U0, q.U1, q.r_a) / r
+            f = pair_force(r, a, q.U0, attraction_constant(q), q.r_a) / r
             dv += np.column_stack([np.bincount(tess.i, f * tess.separation[:, k], n)
                                    for k in (0, 1)])
         if "wall" in p:
@@ -230,8 +241,12 @@ class BaselineSim:
     def step(self) -> None:
         p, dt = self.params, self.dt
         dv, dm = self.drifts(self.tessellation())
-        self.x += self.v * dt
-        self.v += dv * dt
+        if "semi_implicit_euler" in p:  # velocity first, then position with the new one
+            self.v += dv * dt
+            self.x += self.v * dt
+        else:  # euler_maruyama: position with the old velocity
+            self.x += self.v * dt
+            self.v += dv * dt
         self.m += dm * dt
         if "ou_noise" in p:
             tau = p["ou_noise"].tau

@@ -20,7 +20,7 @@ from cellsheet.hooks.manager import available_rules
 
 ROOT = Path(__file__).resolve().parents[1]
 REFERENCE = ROOT / "examples" / "hexanematic.toml"
-BUILTIN_RULES = {"euler_maruyama", "velocity_damping", "propulsion", "pair_potential", "wall",
+BUILTIN_RULES = {"semi_implicit_euler", "velocity_damping", "propulsion", "pair_potential", "wall",
                  "motility_decay", "ou_noise", "alignment", "front_bias", "division",
                  "division_timer", "area_gate", "velocity_gate", "shape_gate"}
 SMALL = ["--set", "initial.columns=8", "--set", "initial.rows=8"]

@@ -32,8 +32,9 @@ def test_a_misspelled_hook_is_rejected():
 
 def test_scene_rule_order_does_not_change_the_numbers(tmp_path):
     text = SCENE.read_text()
-    head, _, rules = text.partition("[rules.euler_maruyama]")
-    blocks = ("[rules.euler_maruyama]" + rules).split("\n[rules.")
+    start = text.index("\n[rules.") + 1  # the first rule block, whichever rule it is
+    head, rules = text[:start], text[start:]
+    blocks = rules.split("\n[rules.")
     blocks = [blocks[0]] + ["[rules." + b for b in blocks[1:]]
     shuffled = tmp_path / "shuffled.toml"
     shuffled.write_text(head + "\n".join(reversed(blocks)) + "\n")

@@ -250,7 +250,7 @@ def test_kappa0_without_a_reader_calls_no_motility_drift(geometries):
 
 
 def test_kappa0_without_a_reader_does_not_ask_the_integrator_to_update_motility():
-    sc = scene("kappa0", "rules.euler_maruyama.enabled=false")
+    sc = scene("kappa0", "rules.semi_implicit_euler.enabled=false")
     lazy = Integrator()
     cellsheet.Simulation(sc, rules=[lazy]).run(3)
     assert lazy.dm == [None, None, None]

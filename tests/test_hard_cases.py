@@ -33,6 +33,13 @@ EASY_DIVISION = ["rules.division_timer.initial_max=0.0", "rules.division_timer.m
 D = np.sqrt(2.0 * 7.1 / np.sqrt(3.0))  # spacing of the reference lattice
 
 
+# Small islands: the reference's stiff repulsion (U0 = 383) and strong motility noise are held
+# back by a sheet's neighbours, but push a free edge cell of a few-cell island at tens of
+# µm/hr, past the guard's half-radius per step; the islands' geometry is what these tests are
+# about, so they let run.adaptive halve those steps
+FREED = ["run.adaptive=true"]
+
+
 def scene(*overrides):
     return cellsheet.load_scene(REFERENCE, [*SMALL, *overrides])
 
@@ -291,8 +298,9 @@ def test_tissue_that_splits_into_islands():
     """Half the sheet is pulled away (without the pair attraction, which would hold it) until
     the alpha shape falls apart into two islands, each closed by its own ghosts."""
     pts, H = sheet(8, 6)
-    sim = at(pts, H, "rules.pair_potential.U1=0.0", "rules.pair_potential.U0=30.0",
-             rules=[Tear(x_split=pts[:, 0].mean())])
+    sim = at(pts, H, "rules.pair_potential.A_eq=0", "rules.pair_potential.U1=0.0",
+             "rules.pair_potential.U0=30.0", *FREED,
+             rules=[Tear(x_split=pts[:, 0].mean(), F=80.0)])  # ≈ 50 µm/hr at α₁ = 1.53
     assert len(components(sim)) == 1
     check_simulation(sim)
     for k in range(1, 201):
@@ -308,7 +316,7 @@ def test_tissue_that_splits_into_islands():
 def test_separate_islands_from_the_start():
     a, H = sheet(3, 6)
     b = a + (30.0, 0.0)
-    sim = at(np.vstack([a, b]), H)
+    sim = at(np.vstack([a, b]), H, *FREED)
     assert len(components(sim)) == 2
     run_checked(sim, 15)
 
@@ -368,7 +376,7 @@ def test_cell_pressed_into_the_wall():
 
 
 # -- stiff repulsion and the displacement guard -----------------------------------------------
-STIFF = ["rules.pair_potential.U0=3000.0", "run.dt=0.01"]
+STIFF = ["rules.pair_potential.U0=100000.0", "run.dt=0.01"]  # past semi_implicit_euler's limit
 
 
 def test_stiff_repulsion_trips_the_guard_clearly():
@@ -411,7 +419,8 @@ class Blowup(Rule):
 def test_non_finite_state_stops_clearly():
     sim = cellsheet.Simulation(scene(), rules=[Blowup(cell=7)])
     with pytest.raises(NumericalInstabilityError,
-                       match=r"^numerical instability at step 1, cell 7: velocity became "
+                       # semi_implicit_euler moves x with the new v: x is the first to go
+                       match=r"^numerical instability at step 1, cell 7: position became "
                              r"non-finite; rule 'blowup' \(class test_hard_cases\.Blowup\) "
                              r"returned \[inf, 0\.0\] for it from cellsheet_velocity_drift$"
                        ) as err:
@@ -422,7 +431,7 @@ def test_non_finite_state_stops_clearly():
 def test_adaptive_halving_does_not_hide_a_non_finite_state():
     sim = cellsheet.Simulation(scene("run.adaptive=true", "run.max_halvings=3"),
                                rules=[Blowup(cell=7)])
-    with pytest.raises(NumericalInstabilityError, match="step 1, cell 7: velocity became"):
+    with pytest.raises(NumericalInstabilityError, match="step 1, cell 7: position became non-finite; run.adaptive halved"):
         sim.step()
     assert sim.substeps_taken == 3
 

@@ -147,12 +147,12 @@ def test_gate_of_the_wrong_shape_is_a_plugin_error():
 def test_two_integrators_conflict():
     with pytest.raises(PluginError, match="conflicting") as info:
         Simulation(scene(), rules=[SecondIntegrator()])
-    assert "euler_maruyama" in str(info.value) and "second_integrator" in str(info.value)
+    assert "semi_implicit_euler" in str(info.value) and "second_integrator" in str(info.value)
 
 
 def test_no_integrator():
     with pytest.raises(PluginError, match="no rule provides cellsheet_integrate"):
-        Simulation(scene("rules.euler_maruyama.enabled=false"))
+        Simulation(scene("rules.semi_implicit_euler.enabled=false"))
 
 
 def test_unknown_geometry_need():

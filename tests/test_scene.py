@@ -19,7 +19,7 @@ from cellsheet.scene import parse_override, scene_to_dict
 
 ROOT = Path(__file__).resolve().parents[1]
 REFERENCE = ROOT / "examples" / "hexanematic.toml"
-BUILTIN_RULES = ["euler_maruyama", "velocity_damping", "propulsion", "pair_potential", "wall",
+BUILTIN_RULES = ["semi_implicit_euler", "velocity_damping", "propulsion", "pair_potential", "wall",
                  "motility_decay", "ou_noise", "alignment", "front_bias", "division",
                  "division_timer", "area_gate", "velocity_gate", "shape_gate"]
 SMALL = ["initial.columns=6", "initial.rows=6"]
@@ -55,7 +55,7 @@ def test_reference_scene_loads_with_paper_values():
     scene = cellsheet.load_scene(REFERENCE)
     assert scene.run.dt == 0.01 and scene.run.steps == 10000 and scene.run.seed == 1
     assert (scene.initial.kind, scene.initial.columns, scene.initial.rows) == ("hexagonal", 38, 40)
-    assert scene.initial.mean_area == 7.1
+    assert scene.initial.mean_area == 6.9  # calibrated: the measured <A>(t = 0) is ≈ 7.3
     assert scene.domain.x_min == 0.0
     assert scene.output.every == 100 and scene.output.path == "out/hexanematic.h5"
     assert list(scene.rules) == BUILTIN_RULES  # file order is kept
@@ -439,4 +439,4 @@ def test_scene_to_dict_is_complete_and_reloads():
     assert set(data) == {"run", "initial", "domain", "boundary", "output", "rules"}
     again = scene_from_dict(data, source=scene.source, base_dir=scene.base_dir)
     assert again == scene
-    assert math.isclose(again.params("ou_noise").rho0, 0.1408)
+    assert math.isclose(again.params("ou_noise").rho0, 0.2)

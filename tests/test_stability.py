@@ -22,13 +22,16 @@ from cellsheet_rules.forces import PairPotential, pair_force
 from cellsheet_rules.integrators import EulerMaruyama, SemiImplicitEuler, StochasticHeun
 
 ROOT = Path(__file__).resolve().parents[1]
-SCENE = ROOT / "examples" / "hexanematic.toml"
-SMALL = ["initial.columns=8", "initial.rows=8"]
+# The numbers checked here are those of the previous reference (euler_maruyama, U0 = 200,
+# U1 = 1, r_a = 1.5), kept as a variant; the calibrated reference is checked at the end
+SCENE = ROOT / "examples" / "variants" / "expanding_gas.toml"
+REFERENCE = ROOT / "examples" / "hexanematic.toml"
+SMALL = ["initial.columns=8", "initial.rows=8", "run.stability_check=warn"]
 SEMI = ["rules.euler_maruyama.enabled=false", "rules.semi_implicit_euler.enabled=true"]
 QUIET = ["rules.ou_noise.enabled=false", "rules.propulsion.kappa=0"] + [
     f"rules.{r}.enabled=false" for r in
     ("division", "division_timer", "area_gate", "velocity_gate", "shape_gate")]
-U0, U1, R_A = 200.0, 1.0, 1.5  # the reference's pair potential
+U0, U1, R_A = 200.0, 1.0, 1.5  # the previous reference's pair potential
 
 
 def sets(items):
@@ -356,3 +359,17 @@ def test_the_check_leaves_the_run_alone():
     assert len(checked.tissue) == len(plain.tissue) > 64  # it divided
     for name in ("position", "velocity", "motility", "area", "ids"):
         assert np.array_equal(getattr(checked.tissue, name), getattr(plain.tissue, name)), name
+
+
+def test_the_calibrated_reference_has_no_unstable_mode(capsys):
+    report = check_scene(cellsheet.load_scene(REFERENCE))
+    assert report.integrator == "semi_implicit_euler"
+    assert report.unstable() == []
+    assert report.equilibrium_area == pytest.approx(8.6, rel=1e-6)  # its A_eq
+    margins = report.margins()
+    assert 0.005 < max(margins.values()) < 0.05, margins  # ω²_max ≈ 561 against 39 694 hr⁻²
+    assert main(["check", str(REFERENCE)]) == 0
+    out = capsys.readouterr().out
+    assert "semi_implicit_euler at dt = 0.01 hr: every mode stable" in out
+    # the same set under the other reading of forward Euler is not
+    assert "UNSTABLE: euler_maruyama at dt = 0.01 hr: the lattice mode" in out
