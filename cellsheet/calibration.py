@@ -725,11 +725,15 @@ def _job(plan: Plan, trial, values: dict) -> _Job:
                 ov = run_overrides(plan, values, cond, k)
             except SceneError as exc:  # e.g. two calibrated values that exclude each other
                 return _Job(trial, values, {}, error=f"{cond}: {exc}")
-            specs[(cond, k)] = {"scene": plan.scene_text, "source": plan.scene,
-                                "base_dir": str(Path(plan.scene).parent), "overrides": ov,
-                                "h5": str(d / (_run_name(cond, k) + ".h5")),
-                                "keep": plan.keep_runs}
+            specs[(cond, k)] = _spec(plan, ov, d / (_run_name(cond, k) + ".h5"))
     return _Job(trial, values, specs)
+
+
+def _spec(plan: Plan, overrides: list, h5: Path) -> dict:
+    """What ``run_one`` needs for one run of the plan's scene with ``overrides``."""
+    return {"scene": plan.scene_text, "source": plan.scene,
+            "base_dir": str(Path(plan.scene).parent), "overrides": overrides, "h5": str(h5),
+            "keep": plan.keep_runs}
 
 
 def _cached(spec: dict) -> dict | None:
@@ -1141,10 +1145,8 @@ def score_scene(scene, targets, *, runs: int, horizon: float | None = None, over
         specs = {}
         for cond in plan.targets.conditions:
             for k in range(plan.runs):
-                specs[(cond, k)] = {"scene": plan.scene_text, "source": plan.scene,
-                                    "base_dir": str(Path(plan.scene).parent),
-                                    "overrides": run_overrides(plan, {}, cond, k),
-                                    "h5": str(Path(tmp) / (_run_name(cond, k) + ".h5"))}
+                specs[(cond, k)] = _spec(plan, run_overrides(plan, {}, cond, k),
+                                         Path(tmp) / (_run_name(cond, k) + ".h5"))
         start = time.perf_counter()
         n = max(1, min(len(specs), workers or os.cpu_count() or 1))
         with ProcessPoolExecutor(n) as pool:
