@@ -6,7 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InitialConditionError
+from . import limits
+from .errors import InitialConditionError, SceneError
 
 
 def hexagonal_sheet(columns: int, rows: int, mean_area: float, x_start: float,
@@ -23,6 +24,55 @@ def hexagonal_sheet(columns: int, rows: int, mean_area: float, x_start: float,
         pts += rng.normal(0.0, jitter * d, pts.shape)
     pts[:, 1] = np.mod(pts[:, 1], height)
     return pts, height
+
+
+def initial_positions(scene, rng: np.random.Generator) -> tuple[np.ndarray, float]:
+    """The initial cells of ``scene`` (``initial.kind``) and the strip height, checked:
+    finite, in front of the wall, inside the strip, within ``cellsheet.limits``.
+    ``rng`` draws the hexagonal sheet's jitter (the first child of the run's seed)."""
+    def fail(message: str, key: str):
+        """A bound of ``cellsheet.limits`` is broken: the key and the scene file."""
+        cls = InitialConditionError if key.startswith("initial.") else SceneError
+        raise cls(message, key=key, source=scene.source or None)
+
+    ini, dom = scene.initial, scene.domain
+    if ini.kind == "hexagonal":
+        limits.check(scene.boundary, ini, limits.hexagonal_extent(ini, dom), fail)
+        pts, height = hexagonal_sheet(ini.columns, ini.rows, ini.mean_area,
+                                      dom.x_min + ini.x_start, ini.jitter, rng)
+        if dom.height and abs(dom.height - height) > 1e-9 * height:
+            raise InitialConditionError(
+                f"domain.height = {dom.height:g} does not fit the hexagonal sheet, whose "
+                f"{ini.rows} rows make the strip {height:g} µm high; leave domain.height at "
+                f"0 or change initial.rows", key="domain.height")
+    else:
+        if not ini.file:
+            raise InitialConditionError("kind = 'file' needs initial.file", key="initial.file")
+        path = Path(ini.file)
+        if not path.is_absolute():
+            path = Path(scene.base_dir) / path
+        pts = read_positions(path)
+        if dom.height <= 0:
+            raise InitialConditionError("positions from a file need domain.height > 0",
+                                        key="domain.height")
+        height = dom.height
+    bad = ~np.isfinite(pts).all(axis=1)
+    if bad.any():
+        raise InitialConditionError(f"initial position {int(np.flatnonzero(bad)[0])} is not "
+                                    "finite", key="initial")
+    behind = pts[:, 0] < dom.x_min
+    if behind.any():
+        k = int(np.flatnonzero(behind)[0])
+        raise InitialConditionError(f"initial position {k} has x = {pts[k, 0]:g} behind the "
+                                    f"wall at x_min = {dom.x_min:g}", key="initial")
+    if ini.kind == "file":
+        out = (pts[:, 1] < 0) | (pts[:, 1] >= height)
+        if out.any():
+            k = int(np.flatnonzero(out)[0])
+            raise InitialConditionError(f"initial position {k} has y = {pts[k, 1]:g} outside "
+                                        f"[0, {height:g})", key="initial")
+        limits.check(scene.boundary, ini, limits.positions_extent(pts, height), fail)
+    return pts, float(height)
 
 
 def read_positions(path: Path) -> np.ndarray:

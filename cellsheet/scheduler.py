@@ -11,7 +11,6 @@ from typing import Iterable
 import numpy as np
 
 from .boundary import Boundary
-from . import limits
 from .errors import (CellsheetError, InitialConditionError, Interrupted,
                      NumericalInstabilityError, PluginError, RuleError, SceneError)
 from .geometry import PRODUCTS, Geometry
@@ -20,7 +19,7 @@ from .geometry import kernels
 from .guard import check_step
 from .hooks.manager import (available_rules, check_contracts, check_pending, make_manager,
                             providers, register, resolve, rule_origin, rule_version)
-from .initial import hexagonal_sheet, read_positions
+from .initial import initial_positions
 from .scene import Scene
 from .tissue import Tissue
 
@@ -82,7 +81,7 @@ class Simulation:
         self._substeps = 0  # substeps taken by the current step (run.adaptive's budget)
         self._drift_parts: dict[str, list] = {}  # hook -> [(rule, its result)] of a substep
 
-        positions, height = self._initial_positions(np.random.default_rng(init_seq))
+        positions, height = initial_positions(scene, np.random.default_rng(init_seq))
         self.boundary = Boundary.from_scene(scene, height)
         self._tracker = MeshTracker(self.boundary)  # the cells' mesh, kept across steps
         self.tissue = Tissue(positions)
@@ -119,53 +118,6 @@ class Simulation:
         self.stop_requested: str | None = None  # set by a signal handler; honoured between steps
 
     # -- construction -------------------------------------------------------------------
-    def _initial_positions(self, rng: np.random.Generator) -> tuple[np.ndarray, float]:
-        ini, dom = self.scene.initial, self.scene.domain
-        if ini.kind == "hexagonal":
-            limits.check(self.scene.boundary, ini, limits.hexagonal_extent(ini, dom),
-                         self._limit_error)
-            pts, height = hexagonal_sheet(ini.columns, ini.rows, ini.mean_area,
-                                          dom.x_min + ini.x_start, ini.jitter, rng)
-            if dom.height and abs(dom.height - height) > 1e-9 * height:
-                raise InitialConditionError(
-                    f"domain.height = {dom.height:g} does not fit the hexagonal sheet, whose "
-                    f"{ini.rows} rows make the strip {height:g} µm high; leave domain.height at "
-                    f"0 or change initial.rows", key="domain.height")
-        else:
-            if not ini.file:
-                raise InitialConditionError("kind = 'file' needs initial.file", key="initial.file")
-            path = Path(ini.file)
-            if not path.is_absolute():
-                path = Path(self.scene.base_dir) / path
-            pts = read_positions(path)
-            if dom.height <= 0:
-                raise InitialConditionError("positions from a file need domain.height > 0",
-                                            key="domain.height")
-            height = dom.height
-        bad = ~np.isfinite(pts).all(axis=1)
-        if bad.any():
-            raise InitialConditionError(f"initial position {int(np.flatnonzero(bad)[0])} is not "
-                                        "finite", key="initial")
-        behind = pts[:, 0] < dom.x_min
-        if behind.any():
-            k = int(np.flatnonzero(behind)[0])
-            raise InitialConditionError(f"initial position {k} has x = {pts[k, 0]:g} behind the "
-                                        f"wall at x_min = {dom.x_min:g}", key="initial")
-        if ini.kind == "file":
-            out = (pts[:, 1] < 0) | (pts[:, 1] >= height)
-            if out.any():
-                k = int(np.flatnonzero(out)[0])
-                raise InitialConditionError(f"initial position {k} has y = {pts[k, 1]:g} outside "
-                                            f"[0, {height:g})", key="initial")
-            limits.check(self.scene.boundary, ini, limits.positions_extent(pts, height),
-                         self._limit_error)
-        return pts, float(height)
-
-    def _limit_error(self, message: str, key: str):
-        """A bound of ``cellsheet.limits`` is broken: the key and the scene file."""
-        cls = InitialConditionError if key.startswith("initial.") else SceneError
-        raise cls(message, key=key, source=self.scene.source or None)
-
     def _add(self, rule, name: str | None = None) -> None:
         name = name or getattr(rule, "name", "") or type(rule).__name__
         for need in getattr(rule, "needs", ()):
