@@ -49,10 +49,6 @@ import numpy as np
 from .errors import NumericalInstabilityError, SceneError
 
 DT_LADDER = (0.04, 0.02, 0.01, 0.005, 0.0025, 0.00125)  # hr, halving
-INTEGRATORS = ("euler_maruyama", "stochastic_heun", "semi_implicit_euler")
-THEORETICAL_ORDER = {"euler_maruyama": 1.0, "stochastic_heun": 2.0,
-                     "semi_implicit_euler": 1.0}  # deterministic
-REFERENCE_INTEGRATOR = "stochastic_heun"
 DETERMINISTIC_REFINEMENT = 4  # the deterministic reference runs at min(dt) / 4
 DEFAULT_HORIZON = 1.0  # hr
 DEFAULT_RUNS = 8
@@ -92,6 +88,44 @@ class Knob:
     settings: Callable
 
 
+
+def integrator_orders(registry=None) -> dict[str, dict]:
+    """The installed integrator rules that declare their orders of convergence (the class
+    attribute ``orders = {"deterministic": p, "stochastic": q}``), name -> orders. The study
+    measures every one of them; a new integrator is measured once it declares its orders."""
+    if registry is None:
+        from .hooks.manager import available_rules
+
+        registry = available_rules()
+    return {name: dict(cls.orders) for name, cls in sorted(registry.items())
+            if isinstance(cls, type) and hasattr(cls, "cellsheet_integrate")
+            and isinstance(getattr(cls, "orders", None), dict)}
+
+
+def reference_integrator(orders: dict[str, dict]) -> str:
+    """The integrator of the highest deterministic order (the first by name on a tie): the
+    fine reference runs use it."""
+    return max(sorted(orders), key=lambda n: orders[n].get("deterministic", 0.0))
+
+
+def __getattr__(name: str):
+    # INTEGRATORS, THEORETICAL_ORDER (deterministic) and REFERENCE_INTEGRATOR, read from the
+    # installed integrators when first asked for
+    if name in ("INTEGRATORS", "THEORETICAL_ORDER", "REFERENCE_INTEGRATOR"):
+        orders = integrator_orders()
+        values = {"INTEGRATORS": tuple(orders),
+                  "THEORETICAL_ORDER": {k: v.get("deterministic", math.nan)
+                                        for k, v in orders.items()},
+                  "REFERENCE_INTEGRATOR": reference_integrator(orders)}
+        globals().update(values)
+        return values[name]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def _integrators() -> tuple[str, ...]:
+    return tuple(integrator_orders())
+
+
 def _float(text: str) -> float:
     try:
         value = float(text)
@@ -125,9 +159,9 @@ def _integrator(text: str) -> str:
 KNOBS: dict[str, Knob] = {k.name: k for k in [
     Knob("dt", "time step, one curve per integrator",
          defaults=lambda scene: DT_LADDER, parse=_float,
-         settings=lambda v, base: [(i, Setting(i, v)) for i in INTEGRATORS]),
+         settings=lambda v, base: [(i, Setting(i, v)) for i in _integrators()]),
     Knob("integrator", "the integrator rule at the scene's dt",
-         defaults=lambda scene: INTEGRATORS, parse=_integrator,
+         defaults=lambda scene: _integrators(), parse=_integrator,
          settings=lambda v, base: [(v, Setting(v, base[1]))]),
     _boundary_knob("boundary.ghost_spacing", (0.5, 1.0, 2.0), "largest ghost spacing, µm"),
     _boundary_knob("boundary.alpha_radius", (2 / 3, 1.0, 4 / 3), "alpha-shape radius, µm"),
@@ -227,12 +261,14 @@ def plan_study(scene_path, *, overrides=(), horizon: float = DEFAULT_HORIZON,
         raise SceneError(f"the scene must enable exactly one integrator, it enables "
                          f"{len(integ)} ({', '.join(integ) or 'none'})")
     known = _integrator_rules(registry)
-    for name in INTEGRATORS:
+    orders = integrator_orders(registry)
+    reference = reference_integrator(orders)
+    for name in orders:
         if name not in known:
             raise SceneError(f"integrator rule '{name}' is not installed")
     # the boundary knobs run at the scene's dt with the reference integrator, whose own error at
     # that dt is small, so that their rows show the knob's effect rather than the dt's
-    base = (REFERENCE_INTEGRATOR, scene.run.dt)
+    base = (reference, scene.run.dt)
     # by default every knob the engine offers (a boundary key this scene schema lacks is left out)
     chosen = knobs if knobs is not None else [
         (name, None) for name in KNOBS if not name.startswith("boundary.")
@@ -261,8 +297,8 @@ def plan_study(scene_path, *, overrides=(), horizon: float = DEFAULT_HORIZON,
         if cls is not None and any(hasattr(cls, h) for h in DIVISION_HOOKS + (NOISE_HOOK,)):
             off.append(f"rules.{cfg.name}.enabled=false")
     plan = Plan(str(scene_path), overrides, float(horizon), int(runs), rows, integ[0], base[1],
-                Setting(REFERENCE_INTEGRATOR, dt_min / DETERMINISTIC_REFINEMENT),
-                Setting(REFERENCE_INTEGRATOR, dt_min), run_seeds(scene.run.seed, runs),
+                Setting(reference, dt_min / DETERMINISTIC_REFINEMENT),
+                Setting(reference, dt_min), run_seeds(scene.run.seed, runs),
                 tuple(off))
     for s in plan.settings:  # validate every scene now, not after an hour of runs
         setting_scene(plan, s, deterministic=False, registry=registry)
@@ -481,8 +517,8 @@ def run_study(plan: Plan, *, registry=None, quiet: bool = True) -> Study:
                         f"{name}_spread": w.spread, f"{name}_within_noise": w.within_noise})
         rec["reference"] = "stochastic" if is_ref else ""
         table.append(rec)
-    orders = {}
-    for integrator in INTEGRATORS:
+    orders, theory = {}, integrator_orders()
+    for integrator in theory:
         pts = sorted((r["dt"], r["strong_error"]) for r in table
                      if r["knob"] == "dt" and r["integrator"] == integrator)
         if len(pts) >= 2:
@@ -491,7 +527,7 @@ def run_study(plan: Plan, *, registry=None, quiet: bool = True) -> Study:
                      if all(np.isfinite([errs[i], errs[i + 1]])) and errs[i] > 0
                      and errs[i + 1] > 0 else math.nan for i in range(len(pts) - 1)]
             orders[integrator] = {"fitted": fit_order(dts, errs),
-                                  "theoretical": THEORETICAL_ORDER.get(integrator, math.nan),
+                                  "theoretical": theory[integrator].get("deterministic", math.nan),
                                   "dts": list(dts), "errors": list(errs), "local": local}
     return Study(plan, table, orders, recommend(table, plan), time.perf_counter() - start)
 
@@ -514,7 +550,7 @@ def recommend(table: list[dict], plan: Plan) -> dict:
     baseline = [r for r in table if r["knob"] == "dt" and r["integrator"] ==
                 plan.scene_integrator and abs(r["dt"] - plan.scene_dt) < 1e-12]
     base_wall = baseline[0][f"{TIME_COLUMN}_run"] if baseline else math.nan
-    for integrator in INTEGRATORS:
+    for integrator in _integrators():
         ok = [r for r in table if r["knob"] == "dt" and r["integrator"] == integrator
               and inside_spread(r)]
         if ok:

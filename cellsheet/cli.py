@@ -445,7 +445,9 @@ def _plugins() -> int:
         if getattr(cls, "needs", None):
             print(f"    needs: {', '.join(sorted(cls.needs))}")
         reads = _default_reads(cls)
-        if reads:
+        if reads is None:
+            print("    reads: not declared (may read anything, motility included)")
+        elif reads:
             print(f"    reads: {', '.join(sorted(reads))}")
         params = getattr(cls, "Params", None)
         if params is not None:
@@ -455,16 +457,16 @@ def _plugins() -> int:
     return 0
 
 
-def _default_reads(cls) -> frozenset:
+def _default_reads(cls) -> frozenset | None:
     """The tissue state a rule reads with its default parameters (``reads`` may depend on
-    them, e.g. propulsion reads motility only when κ ≠ 0); empty if it cannot be built so."""
-    reads = cls.__dict__.get("reads", getattr(cls, "reads", frozenset()))
-    if not isinstance(reads, property):
-        return frozenset(reads)
-    try:
-        return frozenset(cls().reads)
-    except Exception:  # a third-party rule that needs arguments to be built
-        return frozenset()
+    them, e.g. propulsion reads motility only when κ ≠ 0); None when it declares nothing."""
+    reads = cls.__dict__.get("reads", getattr(cls, "reads", None))
+    if isinstance(reads, property):
+        try:
+            reads = cls().reads
+        except Exception:  # a third-party rule that needs arguments to be built
+            return None
+    return None if reads is None else frozenset(reads)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -8,27 +8,27 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Iterable
 
+import attrs
 import numpy as np
 
 from .boundary import Boundary
 from .errors import (CellsheetError, InitialConditionError, Interrupted,
                      NumericalInstabilityError, PluginError, RuleError, SceneError)
-from .geometry import PRODUCTS, Geometry
+from .geometry import Geometry
 from .geometry.tracking import MeshTracker
 from .geometry import kernels
 from .guard import check_step
 from .hooks.manager import (available_rules, check_contracts, check_pending, make_manager,
                             providers, register, resolve, rule_origin, rule_version)
 from .initial import initial_positions
+from . import profiling as _profiling
+from .plan import (MOTILITY_CONSUMERS, PER_RULE, RunPlan, check_needs, make_plan,
+                   refuse_wrappers)
 from .scene import Scene
 from .tissue import Tissue
 
-# Hooks whose results leave the motility equation: a rule providing one of them that lists
-# "motility" in its ``reads`` makes the run integrate motility (see ``integrates_motility``).
-MOTILITY_CONSUMERS = ("cellsheet_velocity_drift", "cellsheet_integrate",
-                      "cellsheet_division_gate", "cellsheet_division_place",
-                      "cellsheet_observe")
-
+__all__ = ["Simulation", "MOTILITY_CONSUMERS", "PHASES", "STEP_HOOKS", "MAX_SUBSTEPS"]
+PHASES, STEP_HOOKS = _profiling.PHASES, _profiling.STEP_HOOKS
 
 MAX_SUBSTEPS = 1024  # run.adaptive: substeps one step may take before it gives up
 FAR_FROM_MOTHER = 5.0  # a daughter placed further, in mother's radii √(A/π), is refused
@@ -77,7 +77,7 @@ class Simulation:
         self.dt = scene.run.dt
         self.step_index = 0
         self.profile: dict[str, float] = defaultdict(float)
-        self.profiling = False
+        self._profiling = False
         self._substeps = 0  # substeps taken by the current step (run.adaptive's budget)
         self._drift_parts: dict[str, list] = {}  # hook -> [(rule, its result)] of a substep
 
@@ -87,7 +87,10 @@ class Simulation:
         self.tissue = Tissue(positions)
         self._geometry: Geometry | None = None
         self._geometry_version = -1
-        self._plan: dict = {}
+        self._plan: RunPlan | None = None
+        self._calls: dict = {}  # the plan's calls, timed copies while profiling
+        self._gates: tuple = ()
+        self._caller_reads: frozenset = frozenset()
 
         # -- rules of this scene, nothing more ------------------------------------------
         self.pm = make_manager()
@@ -102,17 +105,13 @@ class Simulation:
             self._add(cls(cfg.params), cfg.name)
         for rule in list(rules) + list(observers):
             self._add(rule)
-        self.dividing = bool(providers(self.pm, "cellsheet_division_place") or
-                             providers(self.pm, "cellsheet_division_gate"))
-        if self.dividing and not providers(self.pm, "cellsheet_division_gate"):
-            raise PluginError("division is enabled but no division gate is: enable at least "
-                              "'division_timer'")
+        self._replan()
         check_contracts(self.pm, self.dividing)
         check_pending(self.pm)
         for rule in self.rules.values():
             for name, (shape, dtype, default) in getattr(rule, "columns", {}).items():
                 self.tissue.add_column(name, shape, dtype, default)
-        self._hook("cellsheet_setup", sim=self, tissue=self.tissue)
+        self._whole("cellsheet_setup", sim=self, tissue=self.tissue)
         self._finished = False
         self.substeps_taken = 0  # adaptive halvings so far
         self.stop_requested: str | None = None  # set by a signal handler; honoured between steps
@@ -120,28 +119,76 @@ class Simulation:
     # -- construction -------------------------------------------------------------------
     def _add(self, rule, name: str | None = None) -> None:
         name = name or getattr(rule, "name", "") or type(rule).__name__
-        for need in getattr(rule, "needs", ()):
-            if need not in PRODUCTS:
-                raise PluginError(f"rule '{name}' needs unknown geometry product '{need}'; "
-                                  f"known: {', '.join(PRODUCTS)}")
+        check_needs(rule, name)
         register(self.pm, rule, name)
+        try:
+            refuse_wrappers(self.pm, rule, name)
+        except PluginError:
+            self.pm.unregister(rule)
+            raise
         self.rules[name] = rule
-        self._plan = {}  # what the run computes and calls (below) is decided again
+        self._plan = None  # what the run computes and calls is decided again
 
     def add_rule(self, rule) -> None:
         """Register a custom rule object after construction (before the first step)."""
         if self.step_index:
             raise PluginError("rules can only be added before the first step")
         self._add(rule)
+        try:
+            self._replan()
+            check_contracts(self.pm, self.dividing)
+            check_pending(self.pm)
+        except PluginError:  # refused: the simulation stays as it was
+            name = self.pm.get_name(rule)
+            self.pm.unregister(rule)
+            self.rules.pop(name, None)
+            self._replan()
+            raise
         for cname, (shape, dtype, default) in getattr(rule, "columns", {}).items():
             self.tissue.add_column(cname, shape, dtype, default)
-        for impl in self._impls("cellsheet_setup"):
-            if self.pm.get_plugin(impl.plugin_name) is rule:
-                self._call_one(impl, "cellsheet_setup", sim=self, tissue=self.tissue)
-        self._plan = {}
-        self.dividing = self.dividing or bool(providers(self.pm, "cellsheet_division_gate"))
-        check_contracts(self.pm, self.dividing)
-        check_pending(self.pm)
+        mine = [i for i in self.pm.hook.cellsheet_setup.get_hookimpls() if i.plugin is rule]
+        if mine:  # its own set-up only: the others ran when the simulation was built
+            self._exec_impls("cellsheet_setup", mine, dict(sim=self, tissue=self.tissue))
+
+    # -- the plan ---------------------------------------------------------------------------
+    @property
+    def plan(self) -> RunPlan:
+        """What this run computes and calls, decided from its rules (``cellsheet.plan``)."""
+        if self._plan is None:
+            self._replan()
+        return self._plan
+
+    def _replan(self) -> None:
+        self._plan = make_plan(self.pm, self._caller_reads)
+        self._activate()
+
+    def _activate(self) -> None:
+        """The calls a step makes: the plan's, or timed copies of them while profiling."""
+        plan = self._plan
+        if self._profiling:
+            self._calls = {h: tuple(_profiling.timed(c, self.profile) for c in cs)
+                           for h, cs in plan.calls.items()}
+            self._gates = tuple(attrs.evolve(g, call=_profiling.timed(g.call, self.profile))
+                                for g in plan.gates)
+        else:
+            self._calls, self._gates = plan.calls, plan.gates
+
+    @property
+    def profiling(self) -> bool:
+        """Whether ``sim.profile`` also charges every hook implementation's own time to
+        ``rule:NAME:HOOK`` (``cellsheet.profiling``)."""
+        return self._profiling
+
+    @profiling.setter
+    def profiling(self, value: bool) -> None:
+        self._profiling = bool(value)
+        if self._plan is not None:
+            self._activate()
+
+    @property
+    def dividing(self) -> bool:
+        """Whether a rule takes part in division (a gate or the placement)."""
+        return self.plan.dividing
 
     # -- state ----------------------------------------------------------------------------
     @property
@@ -168,21 +215,35 @@ class Simulation:
         if "areas" in geo.__dict__:
             self.tissue["area"] = geo.areas
 
-    @staticmethod
-    def _call(impls, **kwargs):
-        """Call hook implementations directly (only the ones given), pluggy-style arguments."""
-        return [impl.function(*[kwargs[a] for a in impl.argnames]) for impl in impls]
-
-    def _call_one(self, impl, hook: str, **kwargs):
-        """One implementation, called directly; what it raises is named (``_failed``)."""
+    # -- calling hooks: every call goes through pluggy's executor (cellsheet.plan) -----------
+    def _exec_impls(self, hook: str, impls, kwargs: dict, firstresult: bool = False,
+                    rule: str | None = None):
+        """``impls`` of ``hook`` through ``pm._hookexec`` (what a ``HookCaller`` calls, so
+        monitoring, tracing and wrappers apply); what they raise is named (``_failed``)."""
         try:
-            return impl.function(*[kwargs[a] for a in impl.argnames])
+            return self.pm._hookexec(hook, impls, kwargs, firstresult)
         except CellsheetError:
             raise
         except Exception as exc:
             if _from_checks(exc):
                 raise
-            raise self._failed(impl.plugin_name, hook, exc) from exc
+            raise self._failed(rule, hook, exc) from exc
+
+    def _exec(self, call, **kwargs):
+        """One call of the plan; a per-rule call gives that rule's result or None."""
+        out = self._exec_impls(call.hook, call.impls, kwargs, call.firstresult, call.rule)
+        if call.hook in PER_RULE:  # pluggy's list of non-None results, of one rule
+            return out[0] if out else None
+        return out
+
+    def _whole(self, hook: str, **kwargs):
+        """A whole hook (every implementation in one call): its result (firstresult hooks)
+        or the list of results."""
+        self.plan  # built if a rule was added since
+        out = None
+        for call in self._calls[hook]:
+            out = self._exec(call, **kwargs)
+        return out
 
     def _step_of(self, hook: str) -> int | None:
         """The step a hook call belongs to (the clock advances before division)."""
@@ -240,11 +301,6 @@ class Simulation:
             tb = tb.tb_next
         return None
 
-    def _impls(self, hook: str):
-        """Implementations in the order pluggy itself calls them (tryfirst first, trylast last;
-        get_hookimpls() lists them the other way round)."""
-        return list(reversed(getattr(self.pm.hook, hook).get_hookimpls()))
-
     # -- the step ---------------------------------------------------------------------------
     def step(self) -> None:
         """Advance one time step through every phase."""
@@ -261,29 +317,6 @@ class Simulation:
         g0, t = profile[phase + ":geometry"], clock()
         fn(*args)
         profile[phase] += clock() - t - (profile[phase + ":geometry"] - g0)
-
-    def _hook(self, hook: str, firstresult: bool = False, **kwargs):
-        """Call ``hook``: through pluggy, or, when profiling, one implementation at a time in
-        pluggy's order, each timed under ``rule:NAME:HOOK``. ``firstresult`` stops at the
-        first result that is not None, as pluggy does for such hooks."""
-        if not self.profiling:
-            try:
-                return getattr(self.pm.hook, hook)(**kwargs)
-            except CellsheetError:
-                raise
-            except Exception as exc:
-                if _from_checks(exc):
-                    raise
-                raise self._failed(None, hook, exc) from exc
-        clock, out = _time.perf_counter, []
-        for impl in self._impls(hook):
-            t = clock()
-            res = self._call_one(impl, hook, **kwargs)
-            self.profile[f"rule:{impl.plugin_name}:{hook[10:]}"] += clock() - t
-            if firstresult and res is not None:
-                return res
-            out.append(res)
-        return None if firstresult else out
 
     def _compute(self, geo: Geometry, names, phase: str) -> None:
         """Compute the products ``names`` of ``geo`` now, timed under ``phase``."""
@@ -305,23 +338,18 @@ class Simulation:
         self._sync_area(geo)
 
         t1 = clock()
-        n = len(tissue)
-        dv = self._summed("cellsheet_velocity_drift", n, geo)
-        if self.integrates_motility:
-            dm = self._summed("cellsheet_motility_drift", n, geo)
-        else:  # nothing reads motility outside its own equation: it is not integrated
-            dm = None if self._plan_get("dm_optional") else np.zeros((n, 2))
+        dv, dm = self._drifts(geo)
         t2 = clock()
         profile["drifts"] += t2 - t1
 
         adaptive = self.scene.run.adaptive and depth < self.scene.run.max_halvings
         saved = tissue.snapshot() if adaptive else None
         before = tissue.position.copy()
-        self._hook("cellsheet_integrate", True, sim=self, tissue=tissue, dv=dv, dm=dm, dt=dt)
+        self._whole("cellsheet_integrate", sim=self, tissue=tissue, dv=dv, dm=dm, dt=dt)
         t3 = clock()
-        self._hook("cellsheet_advance", sim=self, tissue=tissue, dt=dt)
+        self._whole("cellsheet_advance", sim=self, tissue=tissue, dt=dt)
         t4 = clock()
-        self._hook("cellsheet_constrain", sim=self, tissue=tissue)
+        self._whole("cellsheet_constrain", sim=self, tissue=tissue)
         t5 = clock()
         profile["integrate"] += t3 - t2
         profile["advance"] += t4 - t3
@@ -344,55 +372,79 @@ class Simulation:
             return
         profile["wrap+guard"] += clock() - t5
 
+    def _drifts(self, geo: Geometry):
+        """Phase 2: the summed drifts ``(dv, dm)`` on ``geo``. ``dm`` is None when the run
+        does not integrate motility and the integrator takes None (``motility_optional``),
+        zeros when it does not take it."""
+        n = len(self.tissue)
+        dv = self._summed("cellsheet_velocity_drift", n, geo)
+        if self.plan.integrates_motility:
+            dm = self._summed("cellsheet_motility_drift", n, geo)
+        else:  # nothing reads motility outside its own equation: it is not integrated
+            dm = None if self.plan.dm_optional else np.zeros((n, 2))
+        return dv, dm
+
     def _summed(self, hookname: str, n: int, geo: Geometry) -> np.ndarray:
         total = np.zeros((n, 2))
         parts = self._drift_parts[hookname] = []  # kept to name a rule when the guard trips
-        for impl in self._impls(hookname):
-            t = _time.perf_counter()
-            out = self._call_one(impl, hookname, sim=self, tissue=self.tissue, geometry=geo)
+        for call in self._calls[hookname]:
+            out = self._exec(call, sim=self, tissue=self.tissue, geometry=geo)
+            if len(self.tissue) != n:  # O(1); rows that move in place are drifts_at's check
+                raise RuleError(f"{self._rule_label(call.rule)} changed the tissue from {n} to "
+                                f"{len(self.tissue)} cells in {self._where(hookname)}; a "
+                                f"drift hook must not add or remove cells", rule=call.rule,
+                                hook=hookname, step=self._step_of(hookname))
             if out is not None:
                 try:
                     arr = np.asarray(out)
                 except Exception as exc:  # ragged lists and the like
-                    raise self._bad(impl.plugin_name, hookname, _what(out, exc),
+                    raise self._bad(call.rule, hookname, _what(out, exc),
                                     f"None or a ({n}, 2) array of real numbers") from None
                 # O(1): the dtype and the shape; finiteness is the guard's (named there)
                 if arr.shape != (n, 2) or arr.dtype.kind not in "fiu":
-                    raise self._bad(impl.plugin_name, hookname, _what(arr),
+                    raise self._bad(call.rule, hookname, _what(arr),
                                     f"None or a ({n}, 2) array of real numbers")
                 total += arr
-                parts.append((impl.plugin_name, arr))
-            if self.profiling:
-                self.profile[f"rule:{impl.plugin_name}:{hookname[10:]}"] += \
-                    _time.perf_counter() - t
+                parts.append((call.rule, arr))
         return total
 
-    def evaluate_drifts(self) -> tuple[np.ndarray, np.ndarray]:
-        """The summed drifts ``(dv, dm)`` of the tissue's current state, each (N, 2).
+    def drifts_at(self, position, velocity=None, motility=None):
+        """The summed drifts ``(dv, dm)`` at a trial state, the tissue left as it was: the
+        predictor API of integrators that read the drifts again inside a step
+        (``stochastic_heun``).
 
-        For integrators that read the drifts again inside a step (``stochastic_heun``): move
-        the cells, call this, restore. The geometry is that of the current positions, rebuilt
-        when they differ from the cached one (even without ``tissue.touch()``); the products the
-        drift rules need are computed and ``tissue["area"]`` is synced, as in phase 1. Nothing
-        is advanced; processes such as the OU noise keep their values. ``dm`` is zeros when
-        the run does not integrate motility."""
+        ``position`` (wrapped into the strip here), ``velocity`` and ``motility`` (None: the
+        current values) replace the tissue's for the evaluation: its Voronoi geometry is
+        built, the products the drift rules need are computed and the areas synced, as in
+        phase 1, and the drifts are summed as in phase 2 (``dm`` as in the step: None or
+        zeros when motility is not integrated). Nothing is advanced: processes such as the
+        OU noise keep their values. Afterwards position, velocity, motility and area are the
+        values from before the call."""
         tissue = self.tissue
-        cached = self._geometry
-        if cached is not None and self._geometry_version == tissue.version and (
-                cached.positions.shape != tissue.position.shape
-                or not np.array_equal(cached.positions, tissue.position)):
-            tissue.touch()  # moved in place without touch(): the cache is stale
-        geo = self.geometry
-        for need in self._step_needs:
-            getattr(geo, need)
-        self._sync_area(geo)
-        n = len(tissue)
-        dv = self._summed("cellsheet_velocity_drift", n, geo)
-        if getattr(self, "integrates_motility", True):
-            dm = self._summed("cellsheet_motility_drift", n, geo)
-        else:  # as in the step: motility is not integrated in this run
-            dm = np.zeros((n, 2))
-        return dv, dm
+        n, ids = len(tissue), tissue.ids.copy()
+        saved = {k: tissue[k].copy() for k in ("position", "velocity", "motility", "area")}
+        tissue.position = position
+        self.boundary.wrap(tissue.position)
+        if velocity is not None:
+            tissue.velocity = velocity
+        if motility is not None:
+            tissue.motility = motility
+        try:
+            geo = self.geometry
+            for need in self.plan.step_needs:
+                getattr(geo, need)
+            self._sync_area(geo)
+            drifts = self._drifts(geo)
+            if len(tissue) != n or not np.array_equal(tissue.ids, ids):
+                raise PluginError(
+                    f"the tissue changed from {n} to {len(tissue)} cells (or its rows moved) "
+                    f"while the drifts were evaluated at a trial state at step "
+                    f"{self.step_index + 1}; a drift hook must not add or remove cells")
+        finally:
+            if len(tissue) == n:
+                for k, col in saved.items():
+                    tissue[k] = col
+        return drifts
 
     def _unstable(self, exc: NumericalInstabilityError, dt: float, depth: int
                   ) -> NumericalInstabilityError:
@@ -459,27 +511,25 @@ class Simulation:
         candidates = np.arange(len(tissue))
         geo = None
         clock = _time.perf_counter
-        for impl, needs, wants_geometry in self._plan_get("gates"):
-            if wants_geometry and geo is None:
+        for gate in self._gates:
+            if gate.wants_geometry and geo is None:
                 geo = self.geometry
-            if needs:
-                self._compute(geo, needs, "division:geometry")
-            t = clock()
-            allowed = self._call_one(impl, "cellsheet_division_gate", sim=self, tissue=tissue,
-                                     geometry=geo, candidates=candidates)
-            if self.profiling:
-                self.profile[f"rule:{impl.plugin_name}:division_gate"] += clock() - t
+            if gate.needs:
+                self._compute(geo, gate.needs, "division:geometry")
+            name = gate.call.rule
+            allowed = self._exec(gate.call, sim=self, tissue=tissue, geometry=geo,
+                                 candidates=candidates)
             expected = f"a boolean mask of shape ({len(tissue)},)"
             try:
                 arr = np.asarray(allowed)
             except Exception as exc:
-                raise self._bad(impl.plugin_name, "cellsheet_division_gate",
+                raise self._bad(name, "cellsheet_division_gate",
                                 _what(allowed, exc), expected) from None
             if arr.shape != mask.shape:
-                raise self._bad(impl.plugin_name, "cellsheet_division_gate",
+                raise self._bad(name, "cellsheet_division_gate",
                                 f"a gate of shape {arr.shape}", expected)
             if arr.dtype.kind not in "biu":  # strings would all read as true
-                raise self._bad(impl.plugin_name, "cellsheet_division_gate", _what(arr),
+                raise self._bad(name, "cellsheet_division_gate", _what(arr),
                                 expected)
             mask &= arr if arr.dtype.kind == "b" else arr.astype(bool)
             candidates = np.flatnonzero(mask)
@@ -487,14 +537,14 @@ class Simulation:
                 return
         mothers = candidates
         geo = self.geometry
-        self._compute(geo, self._plan_get("place_needs"), "division:geometry")
-        daughters_at = self._hook("cellsheet_division_place", True, sim=self, tissue=tissue,
-                                  geometry=geo, mothers=mothers)
+        self._compute(geo, self.plan.place_needs, "division:geometry")
+        daughters_at = self._whole("cellsheet_division_place", sim=self, tissue=tissue,
+                                   geometry=geo, mothers=mothers)
         daughters_at = self._checked_daughters(daughters_at, mothers, geo)
         self.boundary.wrap(daughters_at)
         daughters = tissue.divide(mothers, daughters_at, self.time)
-        self._hook("cellsheet_divided", sim=self, tissue=tissue, mothers=mothers,
-                   daughters=daughters)
+        self._whole("cellsheet_divided", sim=self, tissue=tissue, mothers=mothers,
+                    daughters=daughters)
 
     def _checked_daughters(self, out, mothers: np.ndarray, geo: Geometry) -> np.ndarray:
         """The placement's result as (k, 2) positions, or a ``RuleError`` naming what is
@@ -533,91 +583,49 @@ class Simulation:
     # -- observers --------------------------------------------------------------------------
     def _due_observers(self, final: bool = False):
         due = []
-        for impl in self._impls("cellsheet_observe"):
-            plugin = self.pm.get_plugin(impl.plugin_name)
-            every = getattr(plugin, "every", None)
+        for call in self._calls["cellsheet_observe"]:
+            every = getattr(call.plugin, "every", None)
             if final or not every or self.step_index % every == 0:
-                due.append((impl, plugin))
+                due.append(call)
         return due
 
     def _observe(self, final: bool = False, only_undue: bool = False) -> None:
         due = self._due_observers(final)
         if only_undue:
-            regular = {impl.plugin_name for impl, _ in self._due_observers()}
-            due = [(i, p) for i, p in due if i.plugin_name not in regular]
+            regular = {call.rule for call in self._due_observers()}
+            due = [call for call in due if call.rule not in regular]
         if not due:
             return  # observers that are not due cost nothing, not even a geometry
         self._timed(self._observe_due, "observe", due)
 
     def _observe_due(self, due) -> None:
         geo = self.geometry
-        self._compute(geo, self.needs(plugin for _, plugin in due), "observe:geometry")
+        self._compute(geo, self.needs(call.plugin for call in due), "observe:geometry")
         self._sync_area(geo)
-        clock = _time.perf_counter
-        for impl, _ in due:
-            t = clock()
-            self._call_one(impl, "cellsheet_observe", sim=self, tissue=self.tissue,
-                           geometry=geo)
-            if self.profiling:
-                self.profile[f"rule:{impl.plugin_name}:observe"] += clock() - t
+        for call in due:
+            self._exec(call, sim=self, tissue=self.tissue, geometry=geo)
 
     # -- what this run computes and calls ---------------------------------------------------
-    def _plan_get(self, key: str):
-        """Decisions fixed for the run by its rules (recomputed when a rule is added)."""
-        plan = self._plan
-        if not plan:
-            def rules_of(hook):
-                return [self.pm.get_plugin(i.plugin_name) for i in self._impls(hook)]
-
-            readers = []
-            for hook in MOTILITY_CONSUMERS:
-                for impl in self._impls(hook):
-                    rule = self.pm.get_plugin(impl.plugin_name)
-                    if "motility" in (getattr(rule, "reads", None) or ()) \
-                            and impl.plugin_name not in readers:
-                        readers.append(impl.plugin_name)
-            if "motility" in self.reads:
-                readers.append("sim.reads")
-            plan["motility_readers"] = tuple(readers)
-            drift_hooks = ["cellsheet_velocity_drift"] + (
-                ["cellsheet_motility_drift"] if readers else [])
-            plan["step_needs"] = self.needs(r for h in drift_hooks for r in rules_of(h))
-            plan["place_needs"] = self.needs(rules_of("cellsheet_division_place"))
-            plan["dm_optional"] = all(bool(getattr(r, "motility_optional", False))
-                                      for r in rules_of("cellsheet_integrate"))
-            # Division gates: those that need no geometry go first, so that a step where
-            # none of them passes a cell computes none. When the next step's drifts need
-            # this geometry anyway, it costs nothing here and the geometry gates (few cells
-            # are large enough) go first.
-            gates = []
-            for impl in self._impls("cellsheet_division_gate"):
-                rule = self.pm.get_plugin(impl.plugin_name)
-                needs = frozenset(getattr(rule, "needs", ()))
-                gates.append((impl, needs, bool(needs) or "geometry" in impl.argnames))
-            geometry_free = bool(plan["step_needs"])
-            plan["gates"] = sorted(gates, key=lambda g: g[2] != geometry_free)
-        return plan[key]
-
     @property
     def reads(self) -> frozenset:
         """Tissue state the caller reads from Python, outside any rule: set
         ``sim.reads = {"motility"}`` before the first step to keep motility integrated in a
         run where no rule reads it (e.g. to test a motility rule on its own)."""
-        return getattr(self, "_caller_reads", frozenset())
+        return self._caller_reads
 
     @reads.setter
     def reads(self, value) -> None:
         if self.step_index:
             raise PluginError("sim.reads can only be set before the first step")
         self._caller_reads = frozenset(value)
-        self._plan = {}
+        self._replan()
 
     @property
     def motility_readers(self) -> tuple[str, ...]:
-        """Rules that read motility outside the motility equation: active rules that provide
-        one of ``MOTILITY_CONSUMERS`` and list ``"motility"`` in their ``reads`` (and
-        ``"sim.reads"`` when the caller asked for it)."""
-        return self._plan_get("motility_readers")
+        """Rules that may read motility outside the motility equation: active rules that
+        provide one of ``MOTILITY_CONSUMERS`` and list ``"motility"`` in their ``reads`` or
+        declare no ``reads`` at all (and ``"sim.reads"`` when the caller asked for it)."""
+        return self.plan.motility_readers
 
     @property
     def integrates_motility(self) -> bool:
@@ -627,13 +635,13 @@ class Simulation:
         gets ``dm=None`` (zeros for an integrator without ``motility_optional``), so
         motility keeps its values; ``advance``, ``constrain`` and ``divided`` still run, so
         the random stream and the positions are those of the integrated run."""
-        return bool(self._plan_get("motility_readers"))
+        return self.plan.integrates_motility
 
     @property
     def _step_needs(self) -> set[str]:
         """Products the drift rules called this run read every step (observers ask on their
         own steps; the motility drifts count only when motility is integrated)."""
-        return self._plan_get("step_needs")
+        return self.plan.step_needs
 
     # -- running ----------------------------------------------------------------------------
     def run(self, steps: int | None = None, progress: bool = False) -> "Simulation":
@@ -671,7 +679,7 @@ class Simulation:
     def finish(self) -> None:
         if not self._finished:
             self._finished = True
-            self._hook("cellsheet_finish", sim=self)
+            self._whole("cellsheet_finish", sim=self)
 
     def __enter__(self):
         return self
@@ -704,41 +712,6 @@ class Simulation:
 
     # -- profile ----------------------------------------------------------------------------
     def profile_report(self, steps: int | None = None) -> str:
-        """``sim.profile`` as two tables: seconds per phase (with its share and, given
-        ``steps``, ms per step), then seconds per rule and hook for every hook of every
-        rule a step calls ("not called" for those it never did; per-rule times exist only
-        while ``sim.profiling`` is true)."""
-        prof = self.profile
-        per = f"{'ms/step':>9}" if steps else ""
-        total = sum(prof.get(k, 0.0) for k in PHASES)
-        lines = [f"{'phase':<20}{'seconds':>9}{'share':>8}{per}"]
-        for k in PHASES + ("total",):
-            v = total if k == "total" else prof.get(k, 0.0)
-            share = f"{100 * v / total:7.1f}%" if total else f"{'':>8}"
-            ms = f"{1e3 * v / steps:9.3f}" if steps else ""
-            lines.append(f"{k:<20}{v:9.3f}{share}{ms}")
-        lines.append("")
-        lines.append(f"{'rule':<20}{'hook':<16}{'seconds':>9}{per}")
-        for name in self.rules:
-            for hook in STEP_HOOKS:
-                if name not in providers(self.pm, hook):
-                    continue
-                key = f"rule:{name}:{hook[10:]}"
-                if key in prof:
-                    ms = f"{1e3 * prof[key] / steps:9.3f}" if steps else ""
-                    lines.append(f"{name:<20}{hook[10:]:<16}{prof[key]:9.3f}{ms}")
-                else:
-                    lines.append(f"{name:<20}{hook[10:]:<16}{'not called':>9}")
-        readers = self.motility_readers
-        lines.append("")
-        lines.append("motility: " + (f"integrated (read by {', '.join(readers)})" if readers
-                                     else "not integrated (no rule or observer reads it)"))
-        return "\n".join(lines)
-
-
-# the keys of sim.profile for the phases of a step, in step order; they add up to its time
-PHASES = ("geometry", "drifts", "integrate", "advance", "constrain", "wrap+guard",
-          "division:geometry", "division", "observe:geometry", "observe")
-STEP_HOOKS = ("cellsheet_velocity_drift", "cellsheet_motility_drift", "cellsheet_integrate",
-              "cellsheet_advance", "cellsheet_constrain", "cellsheet_division_gate",
-              "cellsheet_division_place", "cellsheet_divided", "cellsheet_observe")
+        """``sim.profile`` as two tables (``cellsheet.profiling.report``): seconds per phase,
+        then per rule and hook (those exist only while ``sim.profiling`` is true)."""
+        return _profiling.report(self.profile, self.rules, self.pm, self.motility_readers, steps)

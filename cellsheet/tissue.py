@@ -12,6 +12,9 @@ from typing import Iterator
 
 import numpy as np
 
+# Columns the Voronoi geometry is built from: assigning one invalidates it.
+GEOMETRY_COLUMNS = frozenset({"position", "id"})
+
 # name -> (trailing shape, dtype, default fill). Rules may add more with Tissue.add_column.
 CORE_COLUMNS: dict[str, tuple[tuple[int, ...], type, float]] = {
     "id": ((), np.int64, -1),
@@ -51,7 +54,9 @@ class Tissue:
         self._cols["id"][:n] = np.arange(n)
         self._cols["position"][:n] = positions
         self._next_id = n
-        self.version = 0  # bumped on every change of positions or membership: geometry cache key
+        # the geometry's cache key: bumped by every assignment to positions or ids (below),
+        # by division and removal, and by ``touch()`` after writing into a column in place
+        self.version = 0
 
     # -- columns ---------------------------------------------------------------------------
     def add_column(self, name: str, shape: tuple[int, ...] = (), dtype=np.float64,
@@ -74,6 +79,8 @@ class Tissue:
 
     def __setitem__(self, name: str, value) -> None:
         self._cols[name][: self._n] = value
+        if name in GEOMETRY_COLUMNS:  # the geometry of the old positions is stale now
+            self.version += 1
 
     def __contains__(self, name: str) -> bool:
         return name in self._cols
@@ -81,16 +88,15 @@ class Tissue:
     def __len__(self) -> int:
         return self._n
 
-    # convenient named views (assignment writes into the column: ``t.position += v * dt``)
+    # convenient named views. Assignment writes into the column (``t.position += v * dt``,
+    # ``t.position = x``) and, for positions and ids, invalidates the geometry. Writing into
+    # a view in place (``t.position[k] = p``, ``x = t.position; x += d``) cannot be seen:
+    # call ``touch()`` after it (the scheduler does after every integrator step).
     position = _column("position")
     velocity = _column("velocity")
     motility = _column("motility")
     area = _column("area")
     ids = _column("id")
-
-    @property
-    def n(self) -> int:
-        return self._n
 
     @property
     def next_id(self) -> int:
@@ -140,7 +146,7 @@ class Tissue:
         self.version += 1
 
     def touch(self) -> None:
-        """Mark positions as changed (invalidates cached geometry)."""
+        """Mark positions as changed in place (invalidates the cached geometry)."""
         self.version += 1
 
     # -- lookups ---------------------------------------------------------------------------

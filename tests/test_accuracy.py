@@ -128,10 +128,11 @@ def test_cli_writes_the_study(tmp_path, capsys):
     with open(out / "accuracy.csv") as fh:
         rows = list(csv.DictReader(fh))
     assert [(r["knob"], r["value"], r["integrator"]) for r in rows] == [
-        ("dt", "0.02", "euler_maruyama"), ("dt", "0.02", "stochastic_heun"),
-        ("dt", "0.02", "semi_implicit_euler"),
-        ("dt", "0.01", "euler_maruyama"), ("dt", "0.01", "stochastic_heun"),
-        ("dt", "0.01", "semi_implicit_euler"),
+        # every installed integrator that declares its orders, by name
+        ("dt", "0.02", "euler_maruyama"), ("dt", "0.02", "semi_implicit_euler"),
+        ("dt", "0.02", "stochastic_heun"),
+        ("dt", "0.01", "euler_maruyama"), ("dt", "0.01", "semi_implicit_euler"),
+        ("dt", "0.01", "stochastic_heun"),
         ("boundary.tessellation", "track", "stochastic_heun"),
         ("boundary.tessellation", "insert", "stochastic_heun"),
         ("boundary.tessellation", "rebuild", "stochastic_heun")]

@@ -211,6 +211,7 @@ class Integrator(Rule):
 
     name = "recording_integrator"
     motility_optional = True
+    reads = frozenset({"position", "velocity"})  # the promise that lets a run skip motility
 
     def __init__(self):
         super().__init__()

@@ -118,7 +118,8 @@ class Shrinker(Rule):
 
 def test_heun_fails_clearly_when_the_tissue_changes_size_mid_step():
     sim = make_sim(["stochastic_heun"], extra_rules=[Shrinker()])
-    with pytest.raises(PluginError, match=r"stochastic_heun: the tissue changed from 64 to 63"):
+    with pytest.raises(PluginError, match=r"rule 'shrinker' .*changed the tissue from 64 to "
+                                          r"63 cells in cellsheet_velocity_drift at step 1"):
         sim.step()
 
 
@@ -127,11 +128,17 @@ def test_two_integrators_are_a_configuration_error():
         make_sim(DYNAMICS + ["stochastic_heun"])
 
 
-def test_evaluate_drifts_sees_positions_moved_without_touch():
+def test_drifts_at_evaluates_a_trial_state_and_leaves_the_tissue_as_it_was():
     sim = make_sim(DYNAMICS, jitter=0.05)
-    dv0, dm0 = sim.evaluate_drifts()
-    sim.tissue.position[:, 0] += np.linspace(0.0, 0.3, len(sim.tissue))  # no touch()
-    dv1, dm1 = sim.evaluate_drifts()
-    np.testing.assert_array_equal(sim.geometry.positions, sim.tissue.position)
-    assert np.abs(dv1 - dv0).max() > 1e-3
-    assert dv0.shape == dm0.shape == (len(sim.tissue), 2)
+    t = sim.tissue
+    before = {k: t[k].copy() for k in ("position", "velocity", "motility", "area")}
+    dv0, dm0 = sim.drifts_at(t.position.copy())
+    trial = t.position.copy()
+    trial[:, 0] += np.linspace(0.0, 0.3, len(t))
+    dv1, dm1 = sim.drifts_at(trial)
+    assert np.abs(dv1 - dv0).max() > 1e-3  # the trial positions' own geometry and forces
+    for k, col in before.items():
+        np.testing.assert_array_equal(t[k], col, err_msg=k)
+    assert dv0.shape == dm0.shape == (len(t), 2)
+    # the geometry after the call is that of the restored positions
+    np.testing.assert_array_equal(sim.geometry.positions, t.position)

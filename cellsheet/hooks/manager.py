@@ -178,8 +178,11 @@ def register(pm: pluggy.PluginManager, rule, name: str | None = None) -> None:
         raise PluginError(f"rule '{name}' breaks the hook contract: {exc}") from None
 
 
-def providers(pm: pluggy.PluginManager, hook: str) -> list[str]:
-    return [impl.plugin_name for impl in getattr(pm.hook, hook).get_hookimpls()]
+def providers(pm: pluggy.PluginManager, hook: str, *, wrappers: bool = True) -> list[str]:
+    """The rules implementing ``hook`` (without its hook wrappers when ``wrappers`` is false:
+    a wrapper provides nothing, it wraps the providers)."""
+    return [impl.plugin_name for impl in getattr(pm.hook, hook).get_hookimpls()
+            if wrappers or not (impl.wrapper or impl.hookwrapper)]
 
 
 def check_contracts(pm: pluggy.PluginManager, dividing: bool) -> None:
@@ -187,7 +190,7 @@ def check_contracts(pm: pluggy.PluginManager, dividing: bool) -> None:
     for hook in SINGLE_PROVIDER:
         if hook == "cellsheet_division_place" and not dividing:
             continue
-        names = providers(pm, hook)
+        names = providers(pm, hook, wrappers=False)
         if len(names) > 1:
             raise PluginError(f"conflicting rules: {', '.join(sorted(names))} all provide "
                               f"{hook}; enable exactly one")

@@ -230,6 +230,8 @@ class Checkpointer(Rule):
     """Observer that rewrites the checkpoint every ``every`` steps (into the writer's file)."""
 
     name = "checkpoint"
+    # it stores the state as the run has it, so the run need not integrate anything for it
+    reads = frozenset()
 
     def __init__(self, writer, every: int):
         super().__init__()

@@ -25,10 +25,9 @@ from .invariants import DivisionMomentumCheck, check_finite, check_simulation
 __all__ = ["REFERENCE_RULES", "DIVISION_RULES", "reference_scene", "simulation", "check_rule"]
 
 # the rules of examples/hexanematic.toml; their defaults are the reference values
-REFERENCE_RULES = ("euler_maruyama", "velocity_damping", "propulsion", "pair_potential", "wall",
-                   "motility_decay", "ou_noise", "alignment", "front_bias", "division",
-                   "division_timer", "area_gate", "velocity_gate", "shape_gate")
 DIVISION_RULES = ("division", "division_timer", "area_gate", "velocity_gate", "shape_gate")
+REFERENCE_RULES = ("euler_maruyama", "velocity_damping", "propulsion", "pair_potential", "wall",
+                   "motility_decay", "ou_noise", "alignment", "front_bias") + DIVISION_RULES
 
 DRIFTS = ("cellsheet_velocity_drift", "cellsheet_motility_drift")
 # hooks that must leave the tissue as they found it
@@ -137,16 +136,38 @@ def _same(a: np.ndarray, b: np.ndarray) -> bool:
     return bool(np.array_equal(a, b))
 
 
-def _contract(hook: str, impl, sim, name: str):
-    """``impl.function`` wrapped with the checks of the hook contract of ``hook``."""
-    fn, argnames = impl.function, tuple(impl.argnames)
-    where = f"rule '{name}', {hook}"
+class _Contract:
+    """The hook contract of one rule, checked at every pluggy call of its hooks through
+    ``pm.add_hookcall_monitoring`` (the rule's implementations are left as registered).
+    Per-rule hooks (drifts, gates, observers) are called one rule at a time, so their
+    checks see that rule's own result; a whole hook (advance, constrain, divided) is checked
+    after all of its implementations ran."""
 
-    def checked(*args):
-        tissue = sim.tissue
-        n = len(tissue)
-        before = _state(tissue) if hook in READ_ONLY else None
-        out = fn(*args)
+    def __init__(self, sim, rule, name: str):
+        self.sim, self.rule, self.name = sim, rule, name
+        self.before: list = []  # a stack: hooks do not nest today, but may
+
+    def mine(self, impls) -> bool:
+        return any(i.plugin is self.rule and not (i.wrapper or i.hookwrapper) for i in impls)
+
+    def on_before(self, hook, impls, kwargs) -> None:
+        if self.mine(impls):
+            tissue = self.sim.tissue
+            self.before.append((len(tissue), _state(tissue) if hook in READ_ONLY else None))
+
+    def on_after(self, outcome, hook, impls, kwargs) -> None:
+        if not self.mine(impls):
+            return
+        n, before = self.before.pop()
+        if outcome.exception is not None:
+            return  # the simulation names the rule and the hook that raised
+        out = outcome.get_result()
+        if isinstance(out, list):  # pluggy's non-None results of a call of this one rule
+            out = out[0] if out else None
+        self.check(hook, n, before, out, kwargs)
+
+    def check(self, hook: str, n: int, before, out, kwargs) -> None:
+        tissue, where = self.sim.tissue, f"rule '{self.name}', {hook}"
         if before is not None:
             after = _state(tissue)
             changed = [k for k in before if k not in after or not _same(before[k], after[k])]
@@ -174,7 +195,7 @@ def _contract(hook: str, impl, sim, name: str):
                                      f"mask")
         elif hook == "cellsheet_division_place":
             arr = np.asarray(out, dtype=float) if out is not None else None
-            mothers = dict(zip(argnames, args)).get("mothers")
+            mothers = kwargs.get("mothers")
             k = len(mothers) if mothers is not None else (None if arr is None else len(arr))
             if arr is None or arr.shape != (k, 2):
                 raise AssertionError(f"{where} returned "
@@ -186,13 +207,9 @@ def _contract(hook: str, impl, sim, name: str):
             if out is None:
                 raise AssertionError(f"{where} returned None; return True (it is a firstresult "
                                      f"hook)")
-            _finite_after(tissue, where, sim.rules.get(name))
+            _finite_after(tissue, where, self.rule)
         elif hook in ("cellsheet_advance", "cellsheet_constrain", "cellsheet_divided"):
-            _finite_after(tissue, where, sim.rules.get(name))
-        return out
-
-    checked.__wrapped__ = fn
-    return checked
+            _finite_after(tissue, where, self.rule)
 
 
 def _finite_after(tissue, where: str, rule) -> None:
@@ -242,10 +259,8 @@ def run_rule_case(rule, data: dict, tissue=None, *, steps: int = 5, momentum: bo
     context = _describe(data, tissue)
     observers = [DivisionMomentumCheck()] if momentum else []
     sim = simulation(data, tissue, rules=[rule], observers=observers, registry=registry)
-    for caller in sim.pm.get_hookcallers(rule) or []:
-        for impl in caller.get_hookimpls():
-            if impl.plugin is rule and not (impl.wrapper or impl.hookwrapper):
-                impl.function = _contract(caller.name, impl, sim, name)
+    contract = _Contract(sim, rule, name)
+    sim.pm.add_hookcall_monitoring(contract.on_before, contract.on_after)
     with sim:
         try:
             check_simulation(sim)

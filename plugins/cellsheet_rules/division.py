@@ -21,6 +21,7 @@ class Division(Rule):
 
     name = "division"
     needs = frozenset({"vertices"})
+    reads = frozenset({"position"})  # it sets the daughters' velocity and motility, never reads motility
 
     @hookimpl
     def cellsheet_division_place(self, tissue, geometry, mothers):
@@ -40,6 +41,7 @@ class DivisionTimer(Rule):
     """t ≥ t_div. Keeps the column ``t_div``."""
 
     name = "division_timer"
+    reads = frozenset({"t_div"})
     columns = {"t_div": ((), np.float64, np.inf)}
 
     @attrs.frozen
@@ -70,6 +72,7 @@ class AreaGate(Rule):
 
     name = "area_gate"
     needs = frozenset({"areas"})
+    reads = frozenset()
 
     @attrs.frozen
     class Params:
@@ -85,6 +88,7 @@ class VelocityGate(Rule):
     """|v_i| < v_max."""
 
     name = "velocity_gate"
+    reads = frozenset({"velocity"})
 
     @attrs.frozen
     class Params:
@@ -104,6 +108,7 @@ class ShapeGate(Rule):
 
     name = "shape_gate"
     needs = frozenset({"vertices"})
+    reads = frozenset()
 
     @attrs.frozen
     class Params:

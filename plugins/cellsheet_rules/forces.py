@@ -72,6 +72,7 @@ class PairPotential(Rule):
 
     name = "pair_potential"
     needs = frozenset({"neighbours", "areas"})
+    reads = frozenset({"position"})
 
     @attrs.frozen
     class Params:

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from cellsheet.errors import PluginError
 from cellsheet.hooks import Rule, hookimpl
 
 
@@ -41,6 +40,9 @@ class EulerMaruyama(Rule):
     Damped oscillator x'' = −α₁x' − ω²x: stable for ω² < α₁/dt."""
 
     name = "euler_maruyama"
+    # the integrator updates all three; it reads motility only inside its own equation
+    reads = frozenset({"position", "velocity"})
+    orders = {"deterministic": 1.0, "stochastic": 1.0}  # read by cellsheet accuracy
 
     @staticmethod
     def oscillator_step(alpha, omega2, dt):
@@ -65,6 +67,8 @@ class SemiImplicitEuler(Rule):
     (``euler_maruyama``) needs ω² < α₁/dt (``cellsheet check`` prints both)."""
 
     name = "semi_implicit_euler"
+    reads = frozenset({"position", "velocity"})
+    orders = {"deterministic": 1.0, "stochastic": 1.0}
     motility_optional = True  # dm=None: the run does not integrate motility; leave it as is
 
     @staticmethod
@@ -89,12 +93,14 @@ class StochasticHeun(Rule):
     predictor  x* = x + v dt,  v* = v + dv dt,  m* = m + dm dt
     corrector  x += (v + v*) dt/2,  v += (dv + dv*) dt/2,  m += (dm + dm*) dt/2
 
-    dv*, dm* come from ``sim.evaluate_drifts()`` on the predicted state (new tessellation);
+    dv*, dm* come from ``sim.drifts_at(...)`` on the predicted state (new tessellation);
     the OU noise η is held at its start-of-step value. Costs two drift evaluations (two
     tessellations) per step. Second order without noise, first order with it (see the module
     docstring)."""
 
     name = "stochastic_heun"
+    reads = frozenset({"position", "velocity"})
+    orders = {"deterministic": 2.0, "stochastic": 1.0}
     motility_optional = True  # dm=None: the run does not integrate motility; leave it as is
 
     @staticmethod
@@ -106,34 +112,16 @@ class StochasticHeun(Rule):
 
     @hookimpl
     def cellsheet_integrate(self, sim, tissue, dv, dm, dt):
-        n = len(tissue)
-        ids = tissue.ids.copy()
-        x0 = tissue.position.copy()
-        v0 = tissue.velocity.copy()
-        m0 = tissue.motility.copy()
-        area0 = tissue["area"].copy()
+        x0, v0, m0 = tissue.position.copy(), tissue.velocity.copy(), tissue.motility.copy()
         # predictor (the constraints and the noise update stay with the scheduler: they act
         # once per step, on the corrected state)
         v_pred = v0 + dv * dt
-        tissue.position = x0 + v0 * dt
-        sim.boundary.wrap(tissue.position)
-        tissue.velocity = v_pred
-        if dm is not None:
-            tissue.motility = m0 + dm * dt
-        tissue.touch()
-        dv_pred, dm_pred = sim.evaluate_drifts()
-        if len(tissue) != n or not np.array_equal(tissue.ids, ids):
-            raise PluginError(f"stochastic_heun: the tissue changed from {n} to {len(tissue)} "
-                              f"cells (or its rows moved) while the drifts were re-evaluated "
-                              f"at step {sim.step_index + 1}; a drift hook must not add or "
-                              f"remove cells")
+        dv_pred, dm_pred = sim.drifts_at(x0 + v0 * dt, v_pred,
+                                         None if dm is None else m0 + dm * dt)
         # corrector, from the start-of-step state
         half = 0.5 * dt
         tissue.position = x0 + (v0 + v_pred) * half
         tissue.velocity = v0 + (dv + dv_pred) * half
         if dm is not None:
             tissue.motility = m0 + (dm + dm_pred) * half
-        else:
-            tissue.motility = m0
-        tissue["area"] = area0  # areas of the start-of-step configuration, as with Euler
         return True

@@ -101,6 +101,7 @@ class FrontBias(Rule):
 
     name = "front_bias"
     needs = frozenset({"front_ghosts"})
+    reads = frozenset()
 
     @attrs.frozen
     class Params:
