@@ -10,14 +10,15 @@ face free space and are the "front" ghosts that bias motility (the paper's g_i).
 
 from __future__ import annotations
 
-from functools import cached_property
-
 import attrs
 import numpy as np
-import shapely
 
-from .geometry import kernels
-from .geometry.triangulation import circumcenters, delaunay_adjacency
+from .geometry.cell_mesh import CellMesh
+from .geometry.ghost_kernels import (alpha_boundary, corner_arcs, edge_ghosts, keep_ghosts,
+                                     wrap_y)
+from .geometry.seam_kernels import periodic_images
+from .geometry.tracking import anchors_and_frame
+from .geometry.triangulation import delaunay_adjacency
 
 
 @attrs.frozen
@@ -28,30 +29,6 @@ class Ghosts:
     front: np.ndarray  # (G,) bool
     segments: np.ndarray  # (E, 2, 2) oriented boundary edges of the alpha shape (extended strip)
     mesh: "CellMesh | None" = attrs.field(default=None, eq=False, repr=False)
-
-
-@attrs.frozen(eq=False, slots=False)
-class CellMesh:
-    """Delaunay triangulation of the cells, their periodic images, a ring of anchors and four
-    far frame corners (``tracking.anchors_and_frame``).
-
-    The frame encloses every ghost, so the ghosts can be inserted into this triangulation
-    instead of triangulating everything again. It changes no triangle that matters: a
-    triangle of circumradius <= alpha_radius has an empty circle with or without points that
-    far away, and a cell enclosed by ghosts never reaches them (one that does is open)."""
-
-    points: np.ndarray  # (K, 2): cells, their images, then anchors and frame
-    source: np.ndarray  # (K,) cell of each point, -1 for anchors and frame
-    triangles: np.ndarray  # (M, 3) counter-clockwise
-    neighbours: np.ndarray  # (M, 3) triangle opposite each corner, -1 on the hull
-    frame: tuple  # (first, end) rows of the anchors and frame corners
-
-    @cached_property
-    def circumcentres(self) -> tuple[np.ndarray, np.ndarray]:
-        """(circumcentres (M, 2), circumradii (M,)) of the triangles; the alpha shape reads
-        the radii, and the tessellation with the ghosts keeps the centres of every triangle
-        the ghosts left alone."""
-        return circumcenters(self.points, self.triangles)
 
 
 @attrs.define
@@ -89,7 +66,7 @@ class Boundary:
     def wrap(self, positions: np.ndarray) -> None:
         """Bring y back into [0, height) in place."""
         if positions.flags.c_contiguous and positions.dtype == np.float64:
-            kernels.wrap_y(positions, float(self.height))
+            wrap_y(positions, float(self.height))
             return
         y = positions[:, 1]
         np.mod(y, self.height, out=y)
@@ -102,7 +79,7 @@ class Boundary:
         (extended points, index of the original point for each)."""
         m = self.margin if margin is None else margin
         pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
-        return kernels.periodic_images(pts, float(self.height), float(m))
+        return periodic_images(pts, float(self.height), float(m))
 
     # ---------------------------------------------------------------------------------
     def alpha_edges(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -115,8 +92,6 @@ class Boundary:
     def cell_mesh(self, points: np.ndarray) -> CellMesh:
         """Delaunay triangulation of the cells, their images, and the anchors and far frame
         that the kept mesh uses too (``tracking.anchors_and_frame``)."""
-        from .geometry.tracking import anchors_and_frame
-
         ext, src = self.periodic_images(points)
         lo, hi = (ext.min(axis=0), ext.max(axis=0)) if len(ext) else (np.zeros(2),) * 2
         anchors, frame, _ = anchors_and_frame(lo, hi, self)
@@ -130,21 +105,10 @@ class Boundary:
         if mesh is None:
             mesh = self.cell_mesh(points)
         _, radius = mesh.circumcentres
-        bnd, covered = kernels.alpha_boundary(mesh.triangles, mesh.neighbours, radius,
-                                              float(self.alpha_radius), len(mesh.points),
-                                              mesh.frame[0])
+        bnd, covered = alpha_boundary(mesh.triangles, mesh.neighbours, radius,
+                                      float(self.alpha_radius), len(mesh.points), mesh.frame[0])
         covered[mesh.frame[0]:mesh.frame[1]] = True  # anchors and frame are not lone cells
         return mesh, bnd, covered
-
-    def alpha_shape(self, points: np.ndarray):
-        """The alpha shape as a shapely geometry (for figures; not used by the dynamics)."""
-        segments, lonely = self.alpha_edges(points)
-        parts = _tissue_faces(segments)
-        if len(lonely):
-            parts.append(shapely.multipoints(lonely))
-        if not parts:
-            return shapely.GeometryCollection()
-        return shapely.union_all(parts) if len(parts) > 1 else parts[0]
 
     def ghosts(self, points: np.ndarray, mesh: CellMesh | None = None) -> Ghosts:
         """Ghost particles for the current positions (regenerated every step).
@@ -162,16 +126,14 @@ class Boundary:
         step = 2 * np.pi / k_grid
         # the trigonometry is numpy's (its rounding is part of the ghosts' positions)
         d = segments[:, 1] - segments[:, 0]
-        centre, theta = kernels.corner_arcs(segments, bnd, np.arctan2(d[:, 1], d[:, 0]),
-                                            np.arctan2(-d[:, 1], -d[:, 0]), len(mesh.points),
-                                            step)
+        centre, theta = corner_arcs(segments, bnd, np.arctan2(d[:, 1], d[:, 0]),
+                                    np.arctan2(-d[:, 1], -d[:, 0]), len(mesh.points), step)
         ring = np.empty((0, 2))
         if len(lonely):
             ang = np.arange(k_grid) * step
             ring = r * np.column_stack([np.cos(ang), np.sin(ang)])
-        g = kernels.keep_ghosts(kernels.edge_ghosts(segments, r, h), centre, np.cos(theta),
-                                np.sin(theta), lonely, ring, r, float(self.height), segments,
-                                r * (1.0 - 1e-9), 4)
+        g = keep_ghosts(edge_ghosts(segments, r, h), centre, np.cos(theta), np.sin(theta),
+                        lonely, ring, r, float(self.height), segments, r * (1.0 - 1e-9), 4)
         # in an order set by the coordinates alone: the ghosts are inserted into the cells'
         # mesh in this order, so a kept mesh and a fresh one resolve cocircular ties alike;
         # and one that keeps consecutive ghosts close, so each insertion's walk is short
@@ -179,19 +141,3 @@ class Boundary:
         front = g[:, 0] > self.x_min + self.wall_zone
         return Ghosts(g, front, segments, mesh)
 
-
-def _tissue_faces(segments: np.ndarray) -> list:
-    """Polygons of the alpha shape from its oriented boundary edges (holes kept as holes).
-
-    A tissue face's counter-clockwise exterior runs along the edges in their own orientation
-    (tissue on the left); a hole's runs against it."""
-    if len(segments) == 0:
-        return []
-    faces = shapely.get_parts(shapely.polygonize(shapely.linestrings(segments)))
-    directed = {(tuple(a), tuple(b)) for a, b in segments.tolist()}
-    keep = []
-    for face in shapely.orient_polygons(faces, exterior_cw=False):
-        c = np.asarray(face.exterior.coords)
-        if (tuple(c[0]), tuple(c[1])) in directed:
-            keep.append(face)
-    return keep

@@ -15,7 +15,7 @@ from .errors import (CellsheetError, InitialConditionError, Interrupted,
                      NumericalInstabilityError, PluginError, RuleError, SceneError)
 from .geometry import PRODUCTS, Geometry
 from .geometry.tracking import MeshTracker
-from .geometry import kernels
+from .geometry import voronoi_kernels as kernels
 from .guard import check_step
 from .hooks.manager import (available_rules, check_contracts, check_pending, make_manager,
                             providers, register, resolve, rule_origin, rule_version)

@@ -1,5 +1,6 @@
 """The ghost candidates written with numpy, as they were before the compiled kernels: the
-reference that ``kernels.edge_ghosts`` and ``kernels.corner_arcs`` must equal to the last bit."""
+reference that ``ghost_kernels.edge_ghosts`` and ``ghost_kernels.corner_arcs`` must equal to
+the last bit."""
 
 from __future__ import annotations
 

@@ -11,7 +11,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from cellsheet import Boundary
-from cellsheet.geometry import kernels
+from cellsheet.geometry import ghost_kernels
 
 from conftest import PROPERTY, lattice
 from reference_ghosts import _corner_ghosts, _edge_ghosts
@@ -38,14 +38,14 @@ def alpha_edges(seed: int, kind: str):
 def test_compiled_ghost_candidates_equal_numpy(seed, kind, r, h):
     b, mesh, bnd = alpha_edges(seed, kind)
     seg = mesh.points[bnd]
-    np.testing.assert_array_equal(kernels.edge_ghosts(seg.reshape(-1, 2, 2), r, h),
+    np.testing.assert_array_equal(ghost_kernels.edge_ghosts(seg.reshape(-1, 2, 2), r, h),
                                   _edge_ghosts(seg, r, h).reshape(-1, 2))
     k_grid = 4 * max(1, int(np.ceil(2 * np.pi * r / h / 4)))
     step = 2 * np.pi / k_grid
     want = _corner_ghosts(seg, bnd, r, step)
     if len(seg):
         d = seg[:, 1] - seg[:, 0]
-        centre, theta = kernels.corner_arcs(seg, bnd, np.arctan2(d[:, 1], d[:, 0]),
+        centre, theta = ghost_kernels.corner_arcs(seg, bnd, np.arctan2(d[:, 1], d[:, 0]),
                                             np.arctan2(-d[:, 1], -d[:, 0]), len(mesh.points),
                                             step)
         got = centre + r * np.column_stack([np.cos(theta), np.sin(theta)])
@@ -59,8 +59,8 @@ def test_corner_arcs_found_on_a_real_front():
     b, mesh, bnd = alpha_edges(3, "jitter")
     seg = mesh.points[bnd]
     d = seg[:, 1] - seg[:, 0]
-    centre, theta = kernels.corner_arcs(seg, bnd, np.arctan2(d[:, 1], d[:, 0]),
+    centre, theta = ghost_kernels.corner_arcs(seg, bnd, np.arctan2(d[:, 1], d[:, 0]),
                                         np.arctan2(-d[:, 1], -d[:, 0]), len(mesh.points),
                                         2 * np.pi / 16)
     assert len(theta) >= 4
-    assert len(kernels.edge_ghosts(seg, 4.0, 2.0)) >= len(seg)
+    assert len(ghost_kernels.edge_ghosts(seg, 4.0, 2.0)) >= len(seg)

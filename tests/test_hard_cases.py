@@ -268,8 +268,29 @@ def test_daughter_placed_on_a_neighbour_is_a_clear_error():
 
 
 # -- islands and holes: cells must stay closed ------------------------------------------------
+def alpha_shape(boundary, points):
+    """The alpha shape as a shapely geometry, from ``Boundary.alpha_edges``: the polygons its
+    oriented boundary edges enclose (holes kept as holes) and its lone points. A tissue
+    face's counter-clockwise exterior runs along the edges in their own orientation (tissue
+    on the left); a hole's runs against it."""
+    segments, lonely = boundary.alpha_edges(points)
+    parts = []
+    if len(segments):
+        faces = shapely.get_parts(shapely.polygonize(shapely.linestrings(segments)))
+        directed = {(tuple(a), tuple(b)) for a, b in segments.tolist()}
+        for face in shapely.orient_polygons(faces, exterior_cw=False):
+            c = np.asarray(face.exterior.coords)
+            if (tuple(c[0]), tuple(c[1])) in directed:
+                parts.append(face)
+    if len(lonely):
+        parts.append(shapely.multipoints(lonely))
+    if not parts:
+        return shapely.GeometryCollection()
+    return shapely.union_all(parts) if len(parts) > 1 else parts[0]
+
+
 def components(sim):
-    shape = sim.boundary.alpha_shape(sim.tissue.position)
+    shape = alpha_shape(sim.boundary, sim.tissue.position)
     return [g for g in shapely.get_parts(shape) if g.geom_type == "Polygon"]
 
 

@@ -111,7 +111,7 @@ def test_removed_cells_rebuild_the_mesh():
 @given(st.integers(0, 2**32 - 1), st.integers(1, 40), st.integers(0, 200))
 def test_edge_reductions_match_numpy(seed, n, e):
     """The compiled reductions over neighbour edges give numpy's numbers exactly."""
-    from cellsheet.geometry import kernels, sum_differences, sum_per_cell
+    from cellsheet.geometry import sum_differences, sum_per_cell, voronoi_kernels
 
     rng = np.random.default_rng(seed)
     i, j = rng.integers(0, n, e), rng.integers(0, n, e)
@@ -124,4 +124,4 @@ def test_edge_reductions_match_numpy(seed, n, e):
     expected = area.copy()
     with np.errstate(invalid="ignore"):  # NaN against a number
         np.minimum.at(expected, i, area[j])
-    np.testing.assert_array_equal(kernels.smallest_around(area, i, j), expected)
+    np.testing.assert_array_equal(voronoi_kernels.smallest_around(area, i, j), expected)

@@ -4,7 +4,7 @@ Points of the tessellation: the real cells, their periodic images within the bou
 the ghosts, and the ghosts' images. Every product is derived from one Delaunay triangulation
 of that set (its dual is the Voronoi diagram): the cells' triangulation (kept from step to
 step by a ``MeshTracker`` when the simulation has one, see ``tracking.py``) with the ghosts
-inserted into it, then one compiled pass over the triangles (``kernels.py``).
+inserted into it, then one compiled pass over the triangles (``voronoi_kernels.py``).
 
 Products (the names rules list in ``needs``):
 
@@ -22,17 +22,18 @@ Products (the names rules list in ``needs``):
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
 
 import attrs
 import numpy as np
 
-from typing import TYPE_CHECKING
-
-if TYPE_CHECKING:
-    from ..boundary import Boundary, Ghosts
 from ..errors import NumericalInstabilityError
-from . import kernels
-from .triangulation import circumcenters, delaunay_adjacency
+from . import delaunay_kernels, voronoi_kernels
+from .triangulation import circumcentres, delaunay_adjacency
+
+if TYPE_CHECKING:  # annotations only: the boundary imports this package's kernels
+    from ..boundary import Boundary, Ghosts
+
 
 class cached_property:
     """``functools.cached_property`` without its lock (Python 3.11 takes one on every first
@@ -70,8 +71,8 @@ def sum_differences(rows: np.ndarray, cols: np.ndarray, values: np.ndarray,
     """(n, 2): for each edge i -> j, add values[j] - values[i] to cell i (e.g. alignment
     β Σ_j (m_j - m_i)); one compiled pass, the same numbers as ``sum_per_cell`` of the
     differences."""
-    return kernels.sum_differences(rows, cols, np.ascontiguousarray(values, dtype=np.float64),
-                                   n)
+    return voronoi_kernels.sum_differences(rows, cols,
+                                           np.ascontiguousarray(values, dtype=np.float64), n)
 
 
 # A Voronoi edge shorter than this (µm) is a degenerate contact of cocircular points
@@ -117,22 +118,23 @@ class Geometry:
         g = self.ghosts
         mesh = g.mesh if g.mesh is not None else b.cell_mesh(self.positions)
         k = len(mesh.points)
-        ext, owner, ghost_index, tris, nbr, changed = kernels.with_ghosts(
+        ext, owner, ghost_index, tris, nbr, changed = voronoi_kernels.with_ghosts(
             mesh.points, mesh.source, np.ascontiguousarray(g.points, dtype=np.float64),
             float(b.height), float(b.margin), mesh.triangles, mesh.neighbours)
         m = len(mesh.triangles)
         made = -1
         if b.tessellation != "rebuild" and m:
-            made = kernels.insert_points(ext, tris, nbr, m, k, changed)
+            made = delaunay_kernels.insert_points(ext, tris, nbr, m, k, changed)
             self.inserted = made >= 0
         if made >= 0:
             tris, nbr = tris[:made], nbr[:made]
             # the triangles the ghosts left alone keep their circumcentres (same corners,
             # same numbers)
-            cc, _ = kernels.refresh_circumcentres(ext, tris, *mesh.circumcentres, changed)
+            cc, _ = delaunay_kernels.refresh_circumcentres(ext, tris, *mesh.circumcentres,
+                                                          changed)
         else:
             tris, nbr = delaunay_adjacency(ext, b.backend)
-            cc, _ = circumcenters(ext, tris)
+            cc, _ = circumcentres(ext, tris)
         return ext, owner, ghost_index, tris, nbr, cc, mesh.frame
 
     @cached_property
@@ -140,7 +142,7 @@ class Geometry:
         """One compiled pass over the triangles: per-cell sums and the directed edges."""
         ext, _, _, tris, nbr, cc, frame = self._mesh
         (area, mom, far, far_pt, src, dst, length, open_cell,
-         lost) = kernels.voronoi_cells(ext, tris, nbr, cc, self.n, frame[0], frame[1])
+         lost) = voronoi_kernels.voronoi_cells(ext, tris, nbr, cc, self.n, frame[0], frame[1])
         if lost >= 0:
             self._lost(lost)
         if open_cell >= 0:
@@ -181,7 +183,7 @@ class Geometry:
     @cached_property
     def centroids(self) -> np.ndarray:
         self._mark("centroids")
-        return kernels.centroids(self.positions, self._cells[1], self.areas)
+        return voronoi_kernels.centroids(self.positions, self._cells[1], self.areas)
 
     @cached_property
     def _edges(self):
@@ -194,7 +196,8 @@ class Geometry:
         self._mark("neighbours")
         ext, owner, _, _, _, _, _ = self._mesh
         src, dst, length = self._edges
-        i, j, sep, ln = kernels.contacts(src, dst, length, owner, ext, self.n, DEGENERATE_EDGE)
+        i, j, sep, ln = voronoi_kernels.contacts(src, dst, length, owner, ext, self.n,
+                                                 DEGENERATE_EDGE)
         return Neighbours(i=i, j=j, separation=sep, edge_length=ln)
 
     @cached_property
@@ -215,8 +218,8 @@ class Geometry:
         self._mark("front_ghosts")
         ext, _, ghost_index, _, _, _, _ = self._mesh
         src, dst, length = self._edges
-        return kernels.front_bias(src, dst, length, ghost_index, self.ghosts.front, ext,
-                                  self.centroids, self.n, DEGENERATE_EDGE)
+        return voronoi_kernels.front_bias(src, dst, length, ghost_index, self.ghosts.front,
+                                          ext, self.centroids, self.n, DEGENERATE_EDGE)
 
     @cached_property
     def ghost_contact(self) -> np.ndarray:

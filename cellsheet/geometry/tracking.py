@@ -1,11 +1,12 @@
 """The cells' Delaunay mesh kept from one step to the next.
 
 Cells move a small fraction of their size per step, so last step's triangulation is almost
-right: it is repaired by edge flips (``kernels.repair``) and new points (daughters, cells
-that came near the seam and need an image) are inserted (``kernels.insert_points``); only when
-that cannot work (a fold, cells removed, the sheet outgrowing the frame, too many stale
-images) is it triangulated from scratch. The result is the Delaunay triangulation of its
-points, so every product equals the one from scratch to round-off (tested).
+right: it is repaired by edge flips (``delaunay_kernels.repair``) and new points (daughters,
+cells that came near the seam and need an image) are inserted
+(``delaunay_kernels.insert_points``); only when that cannot work (a fold, cells removed, the
+sheet outgrowing the frame, too many stale images) is it triangulated from scratch. The result
+is the Delaunay triangulation of its points, so every product equals the one from scratch to
+round-off (tested).
 
 Each tracked point is a copy of one cell shifted by a multiple of the strip height, followed
 continuously through wraps. Images are added when a cell comes within the margin of the seam
@@ -17,7 +18,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import kernels
+from .cell_mesh import CellMesh
+from .delaunay_kernels import insert_points, repair, sort_triangles
+from .seam_kernels import follow_copies, output_order, seam_copies
 from .triangulation import delaunay_adjacency
 
 
@@ -38,8 +41,6 @@ class MeshTracker:
     # -- the mesh for new positions -----------------------------------------------------------
     def mesh(self, positions: np.ndarray, ids: np.ndarray):
         """The cells' mesh (a ``CellMesh``) for ``positions``, repaired if possible."""
-        from ..boundary import CellMesh
-
         n = len(positions)
         if not self._update(positions, ids) or np.count_nonzero(self._wind == 0) != n:
             self._rebuild(positions, ids)
@@ -47,19 +48,18 @@ class MeshTracker:
         if self._unsorted > self.RESORT_FRACTION * len(self._tris):
             # keep the triangles in the order the per-cell pass reads them: by their first
             # corner in output rows
-            label = kernels.output_order(self._src, self._wind, n, self._pts, self._tris)[0]
-            self._tris, self._nbr = kernels.sort_triangles(self._tris, self._nbr, label)
+            label = output_order(self._src, self._wind, n, self._pts, self._tris)[0]
+            self._tris, self._nbr = sort_triangles(self._tris, self._nbr, label)
             self._unsorted = 0
-        _, pts, source, tris = kernels.output_order(self._src, self._wind, n, self._pts,
-                                                    self._tris)
+        _, pts, source, tris = output_order(self._src, self._wind, n, self._pts, self._tris)
         return CellMesh(pts, source, tris, self._nbr.copy(), (k, len(pts)))
 
     def _required(self, positions: np.ndarray):
         """(cell, winding) of every copy the strip needs: each cell, and its image across the
         seam when it is within the margin (a copy of winding w sits at y + w L_y)."""
         b = self.boundary
-        return kernels.seam_copies(np.ascontiguousarray(positions, dtype=np.float64),
-                                   float(b.height), float(b.margin))
+        return seam_copies(np.ascontiguousarray(positions, dtype=np.float64), float(b.height),
+                           float(b.margin))
 
     def _copies(self, positions, src, wind):
         out = positions[src].copy()
@@ -92,8 +92,8 @@ class MeshTracker:
         b = self.boundary
         k = len(self._src)
         (self._wind, moved, add_src, add_wind, stale, widest,
-         outside) = kernels.follow_copies(positions, self._last_y, self._src, self._wind,
-                                          b.height, b.margin, *self._inner)
+         outside) = follow_copies(positions, self._last_y, self._src, self._wind, b.height,
+                                  b.margin, *self._inner)
         if outside or widest > 6:  # near the anchors; a copy that went round and round
             return False
         if stale > self.STALE_FRACTION * max(n, 1):
@@ -101,7 +101,7 @@ class MeshTracker:
         pts = np.concatenate([moved, self._pts[k:]])  # the frame stays put
         tris, nbr = self._tris, self._nbr
         m = len(tris)
-        flips = kernels.repair(pts, tris, nbr, m, 50 * m + 100)
+        flips = repair(pts, tris, nbr, m, 50 * m + 100)
         if flips < 0:
             return False
         if len(add_src):
@@ -111,8 +111,7 @@ class MeshTracker:
             t2 = np.empty((m + 2 * len(new), 3), dtype=np.int64)
             n2 = np.empty_like(t2)
             t2[:m], n2[:m] = tris, nbr
-            made = kernels.insert_points(pts_all, t2, n2, m, len(pts),
-                                         np.zeros(len(t2), dtype=bool))
+            made = insert_points(pts_all, t2, n2, m, len(pts), np.zeros(len(t2), dtype=bool))
             if made < 0:
                 return False
             # move the frame rows to the end again: relabel the new points before it

@@ -17,12 +17,10 @@ except ImportError:  # pragma: no cover
 
 from scipy.spatial import Delaunay as _QhullDelaunay
 
-from . import kernels
+from .delaunay_kernels import collinear, refresh_circumcentres
 
-
-def delaunay(points: np.ndarray, backend: str = "auto") -> np.ndarray:
-    """Counter-clockwise Delaunay triangles (M, 3) of ``points`` (K, 2)."""
-    return delaunay_adjacency(points, backend)[0]
+# no triangle keeps its circumcentre from an earlier call
+_NONE_KEPT = (np.empty((0, 2)), np.empty(0), np.zeros(0, dtype=np.bool_))
 
 
 def delaunay_adjacency(points: np.ndarray, backend: str = "auto"
@@ -59,14 +57,14 @@ def delaunay_adjacency(points: np.ndarray, backend: str = "auto"
 
 def _collinear(points: np.ndarray) -> bool:
     """All points on one line (or one point), to relative round-off."""
-    return bool(kernels.collinear(points))
+    return bool(collinear(points))
 
 
-def circumcenters(points: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def circumcentres(points: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Circumcentres (M, 2) and circumradii (M,) of triangles, each computed relative to the
     corner opposite the triangle's longest edge, whose two edge vectors are the short ones:
     relative to another corner a sliver whose other corners nearly coincide would lose digits
     (~4 for corners 1e-12 µm apart, moving the circumcentre by ~1e-4 µm, so that polygons and
-    areas disagree)."""
-    return kernels.circumcentres(np.ascontiguousarray(points, dtype=np.float64),
-                                 np.ascontiguousarray(tris, dtype=np.int64))
+    areas disagree). See ``delaunay_kernels.refresh_circumcentres``."""
+    return refresh_circumcentres(np.ascontiguousarray(points, dtype=np.float64),
+                                 np.ascontiguousarray(tris, dtype=np.int64), *_NONE_KEPT)

@@ -1,4 +1,4 @@
-"""Compiled edge loops of the rules (numba, cached on disk like ``cellsheet.geometry.kernels``).
+"""Compiled edge loops of the rules (numba, cached on disk like ``cellsheet.geometry``'s kernels).
 
 The pair force is a sum over the directed neighbour edges i -> j. Written with numpy it takes
 some fifteen passes over the edge arrays; here it is two loops around one numpy call. The

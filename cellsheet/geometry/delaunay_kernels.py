@@ -1,0 +1,437 @@
+"""Compiled loops that build and keep a Delaunay triangulation with its triangle adjacency:
+circumcentres, Bowyer-Watson insertion, the flip repair of a mesh whose points moved, and the
+triangle order the per-cell pass reads fastest.
+
+Conventions (of every kernel module): triangles (M, 3) counter-clockwise; ``nbr[t, k]`` is the
+triangle opposite corner k of triangle t (-1 on the hull), as Triangle and Qhull both report
+it. The loops are compiled with numba, cached on disk, so only the first run of a new
+installation pays the compilation.
+
+The corner helpers ``_next`` and ``_prev`` are inlined into the loops of ``voronoi_kernels``
+and ``ghost_kernels`` too, and ``voronoi_kernels.with_ghosts`` calls
+``seam_kernels.periodic_images``. numba's disk cache notices edits to a function's own file
+only: after changing one of these, delete the ``__pycache__`` beside these files, or their
+callers keep the old compiled code.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, inline="always")
+def _next(k):
+    """(k + 1) % 3 for a corner k in 0, 1, 2, without the division (it costs a fifth of the
+    per-cell pass)."""
+    return k + 1 if k < 2 else 0
+
+
+@njit(cache=True, inline="always")
+def _prev(k):
+    """(k + 2) % 3 for a corner k in 0, 1, 2."""
+    return k - 1 if k > 0 else 2
+
+
+@njit(cache=True, inline="always")
+def _before(pts, i, j):
+    """Point i sorts before point j (by x, then y): an order that depends on coordinates
+    only, not on how the points or triangles happen to be numbered."""
+    return pts[i, 0] < pts[j, 0] or (pts[i, 0] == pts[j, 0] and pts[i, 1] < pts[j, 1])
+
+
+@njit(cache=True)
+def refresh_circumcentres(pts, tris, cc_old, rad_old, changed):
+    """Circumcentres (M, 2) and circumradii (M,), kept from ``cc_old``/``rad_old`` where a
+    triangle kept its slot and its corners (``changed[t]`` False, t below the old count) and
+    computed for the rest.
+
+    Each is computed relative to the corner opposite the longest edge: its two edge vectors
+    are the short ones, so the cross product keeps its digits even for slivers whose other
+    corners nearly coincide. Ties go to the corner that sorts first, so the result does not
+    depend on how a triangle is stored. (One loop with the arithmetic written out: numba
+    makes a helper that writes arrays or returns a tuple two to three times slower here.)"""
+    m = tris.shape[0]
+    m_old = cc_old.shape[0]
+    cc = np.empty((m, 2))
+    rad = np.empty(m)
+    for t in range(m):
+        if t < m_old and not changed[t]:
+            cc[t, 0] = cc_old[t, 0]
+            cc[t, 1] = cc_old[t, 1]
+            rad[t] = rad_old[t]
+            continue
+        best = 0
+        longest = -1.0
+        for k in range(3):  # edge opposite corner k joins corners k+1 and k+2
+            b = tris[t, _next(k)]
+            c = tris[t, _prev(k)]
+            dx = pts[c, 0] - pts[b, 0]
+            dy = pts[c, 1] - pts[b, 1]
+            ln = dx * dx + dy * dy
+            if ln > longest or (ln == longest and _before(pts, tris[t, k], tris[t, best])):
+                longest = ln
+                best = k
+        a = tris[t, best]
+        b = tris[t, _next(best)]
+        c = tris[t, _prev(best)]
+        abx = pts[b, 0] - pts[a, 0]
+        aby = pts[b, 1] - pts[a, 1]
+        acx = pts[c, 0] - pts[a, 0]
+        acy = pts[c, 1] - pts[a, 1]
+        d = 2.0 * (abx * acy - aby * acx)
+        ab2 = abx * abx + aby * aby
+        ac2 = acx * acx + acy * acy
+        if d == 0.0:
+            ux = np.inf
+            uy = np.inf
+        else:
+            ux = (acy * ab2 - aby * ac2) / d
+            uy = (abx * ac2 - acx * ab2) / d
+        cc[t, 0] = pts[a, 0] + ux
+        cc[t, 1] = pts[a, 1] + uy
+        rad[t] = np.sqrt(ux * ux + uy * uy)
+    return cc, rad
+
+
+@njit(cache=True, inline="always")
+def _orient(pts, a, b, px, py):
+    """Twice the signed area of (a, b, p): > 0 when p is left of a -> b."""
+    return ((pts[b, 0] - pts[a, 0]) * (py - pts[a, 1])
+            - (pts[b, 1] - pts[a, 1]) * (px - pts[a, 0]))
+
+
+@njit(cache=True, inline="always")
+def _incircle(pts, a, b, c, px, py):
+    """> 0 when p is strictly inside the circumcircle of the counter-clockwise (a, b, c);
+    evaluated relative to p to keep the lifted terms small."""
+    adx = pts[a, 0] - px
+    ady = pts[a, 1] - py
+    bdx = pts[b, 0] - px
+    bdy = pts[b, 1] - py
+    cdx = pts[c, 0] - px
+    cdy = pts[c, 1] - py
+    return ((adx * adx + ady * ady) * (bdx * cdy - bdy * cdx)
+            + (bdx * bdx + bdy * bdy) * (cdx * ady - cdy * adx)
+            + (cdx * cdx + cdy * cdy) * (adx * bdy - ady * bdx))
+
+
+@njit(cache=True)
+def insert_points(pts, tris, nbr, m, first, changed):
+    """Bowyer-Watson insertion of points ``first:`` into the Delaunay triangulation held in
+    the first ``m`` rows of ``tris``/``nbr`` (arrays with room for two more triangles per
+    point). The triangulation must cover every point to insert (a far frame encloses it).
+
+    Each point is located by a visibility walk from the last triangle made, the triangles
+    whose circumcircle contains it are removed (a star-shaped cavity), and the cavity is
+    refilled by the fan from the point. Returns the new triangle count, or -1 when round-off
+    made a step inconsistent (the caller then triangulates from scratch). ``changed`` (bool,
+    one per row of ``tris``) is set for every triangle rewritten or made."""
+    k_pts = pts.shape[0]
+    stamp = np.full(tris.shape[0], -1, dtype=np.int64)
+    vslot = np.full(k_pts, -1, dtype=np.int64)
+    vstamp = np.full(k_pts, -1, dtype=np.int64)
+    stack = np.empty(tris.shape[0], dtype=np.int64)
+    cav = np.empty(tris.shape[0], dtype=np.int64)
+    ba = np.empty(tris.shape[0] + 2, dtype=np.int64)
+    bb = np.empty(tris.shape[0] + 2, dtype=np.int64)
+    bo = np.empty(tris.shape[0] + 2, dtype=np.int64)
+    slots = np.empty(tris.shape[0] + 2, dtype=np.int64)
+    t = m - 1
+    for ip in range(first, k_pts):
+        px = pts[ip, 0]
+        py = pts[ip, 1]
+        # -- locate: step across any side that has the point on its outer side
+        steps = 0
+        rot = 0
+        while True:
+            moved = False
+            for j in range(3):
+                e = (j + rot) % 3
+                a = tris[t, _next(e)]
+                b = tris[t, _prev(e)]
+                if _orient(pts, a, b, px, py) < 0.0:
+                    o = nbr[t, e]
+                    if o < 0:
+                        return -1
+                    t = o
+                    moved = True
+                    break
+            if not moved:
+                break
+            rot = (rot + 1) % 3  # vary the first side tried: a walk cannot cycle
+            steps += 1
+            if steps > 4 * m + 16:
+                return -1
+        # -- cavity: triangles whose circumcircle strictly contains the point
+        nc = 0
+        ns = 1
+        stack[0] = t
+        stamp[t] = ip
+        nb = 0
+        while ns > 0:
+            ns -= 1
+            c = stack[ns]
+            cav[nc] = c
+            changed[c] = True
+            nc += 1
+            for e in range(3):
+                o = nbr[c, e]
+                if o >= 0 and stamp[o] == ip:
+                    continue
+                if o >= 0 and _incircle(pts, tris[o, 0], tris[o, 1], tris[o, 2], px, py) > 0.0:
+                    stamp[o] = ip
+                    stack[ns] = o
+                    ns += 1
+                else:
+                    ba[nb] = tris[c, _next(e)]
+                    bb[nb] = tris[c, _prev(e)]
+                    bo[nb] = o
+                    nb += 1
+        if nb != nc + 2:  # the cavity is not a disk
+            return -1
+        # -- refill: triangle (a, b, ip) on each boundary side a -> b
+        for i in range(nb):
+            slots[i] = cav[i] if i < nc else m + (i - nc)
+            if _orient(pts, ba[i], bb[i], px, py) <= 0.0:
+                return -1
+            if vstamp[ba[i]] == ip:  # a boundary vertex met twice: not a simple polygon
+                return -1
+            vstamp[ba[i]] = ip
+            vslot[ba[i]] = i
+        m += 2
+        for i in range(nb):
+            s = slots[i]
+            changed[s] = True
+            a = ba[i]
+            b = bb[i]
+            o = bo[i]
+            tris[s, 0] = a
+            tris[s, 1] = b
+            tris[s, 2] = ip
+            nbr[s, 2] = o
+            if vstamp[b] != ip:
+                return -1
+            nbr[s, 0] = slots[vslot[b]]  # across (b, ip): the fan triangle starting at b
+            if o >= 0:  # the outer triangle now faces s across b -> a
+                for k in range(3):
+                    if tris[o, _next(k)] == b and tris[o, _prev(k)] == a:
+                        nbr[o, k] = s
+                        break
+        for i in range(nb):
+            s = slots[i]
+            nbr[slots[vslot[bb[i]]], 1] = s  # across (ip, a) of the next fan triangle
+        t = slots[0]
+    return m
+
+
+@njit(cache=True)
+def collinear(pts):
+    """All points on one line (or one point), to relative round-off."""
+    k = pts.shape[0]
+    if k < 3:
+        return True
+    # the point furthest from the first, then the largest distance from that line
+    far = 0
+    best = -1.0
+    for i in range(k):
+        dx = pts[i, 0] - pts[0, 0]
+        dy = pts[i, 1] - pts[0, 1]
+        d = dx * dx + dy * dy
+        if d > best:
+            best = d
+            far = i
+    if best == 0.0:
+        return True
+    ux = pts[far, 0] - pts[0, 0]
+    uy = pts[far, 1] - pts[0, 1]
+    worst = 0.0
+    for i in range(k):
+        c = abs(ux * (pts[i, 1] - pts[0, 1]) - uy * (pts[i, 0] - pts[0, 0]))
+        if c > worst:
+            worst = c
+    return worst <= 1e-12 * best
+
+
+@njit(cache=True)
+def _replace_neighbour(tris, nbr, o, old, new):
+    """In triangle o, the side that faced ``old`` now faces ``new``."""
+    for k in range(3):
+        if nbr[o, k] == old:
+            nbr[o, k] = new
+            return
+
+
+@njit(cache=True, inline="always")
+def _illegal(pts, tris, nbr, t, e):
+    """The side of triangle t opposite corner e is not Delaunay: the far corner of the
+    triangle across lies strictly inside t's circumcircle (the test ``_flip`` makes; done
+    here first, without touching the arrays, it makes the sweep several times faster)."""
+    o = nbr[t, e]
+    a = tris[t, _next(e)]
+    b = tris[t, _prev(e)]
+    d = tris[o, 0] + tris[o, 1] + tris[o, 2] - a - b
+    return _incircle(pts, tris[t, e], a, b, pts[d, 0], pts[d, 1]) > 0.0
+
+
+@njit(cache=True)
+def _flip(pts, tris, nbr, t, e, need_illegal):
+    """Flip the side of triangle t opposite its corner e, if the two new triangles are
+    counter-clockwise (and, with ``need_illegal``, only if the side is not Delaunay).
+    Returns the triangle across (now the second new triangle), or -1 if nothing changed."""
+    o = nbr[t, e]
+    if o < 0:
+        return -1
+    c = tris[t, e]
+    a = tris[t, _next(e)]
+    b = tris[t, _prev(e)]
+    d = tris[o, 0] + tris[o, 1] + tris[o, 2] - a - b  # the corner of o off the side a-b
+    if need_illegal and _incircle(pts, c, a, b, pts[d, 0], pts[d, 1]) <= 0.0:
+        return -1
+    f = 0
+    while f < 3 and nbr[o, f] != t:
+        f += 1
+    if f == 3 or tris[o, f] != d:
+        return -1
+    # side a-b becomes c-d: t = (c, a, d), o = (c, d, b), both counter-clockwise
+    if (_orient(pts, c, a, pts[d, 0], pts[d, 1]) <= 0.0
+            or _orient(pts, c, d, pts[b, 0], pts[b, 1]) <= 0.0):
+        return -1
+    t_bc = nbr[t, _next(e)]  # opposite a in t: side b -> c
+    t_ca = nbr[t, _prev(e)]  # opposite b in t: side c -> a
+    t_ad = nbr[o, _next(f)]  # in o = (d, b, a): opposite b is side a -> d
+    t_db = nbr[o, _prev(f)]  # opposite a is side d -> b
+    # In a folded mesh a vertex can have only two or three triangles around it; then one
+    # triangle lies across two of these sides and "the side that faced t" is ambiguous, so
+    # the flip would corrupt the adjacency. It is refused (the repair then gives up and the
+    # mesh is rebuilt); in an unfolded mesh the orientation tests above already refuse it.
+    if t_bc == o or t_ca == o or t_ad == t or t_db == t:
+        return -1
+    if (t_bc >= 0 and (t_bc == t_ca or t_bc == t_ad or t_bc == t_db)) or (
+            t_ca >= 0 and (t_ca == t_ad or t_ca == t_db)) or (t_ad >= 0 and t_ad == t_db):
+        return -1
+    tris[t, 0] = c
+    tris[t, 1] = a
+    tris[t, 2] = d
+    nbr[t, 0] = t_ad
+    nbr[t, 1] = o
+    nbr[t, 2] = t_ca
+    tris[o, 0] = c
+    tris[o, 1] = d
+    tris[o, 2] = b
+    nbr[o, 0] = t_db
+    nbr[o, 1] = t_bc
+    nbr[o, 2] = t
+    if t_ad >= 0:
+        _replace_neighbour(tris, nbr, t_ad, o, t)
+    if t_bc >= 0:
+        _replace_neighbour(tris, nbr, t_bc, t, o)
+    return o
+
+
+@njit(cache=True, inline="always")
+def _area2(pts, tris, t):
+    return _orient(pts, tris[t, 0], tris[t, 1], pts[tris[t, 2], 0], pts[tris[t, 2], 1])
+
+
+@njit(cache=True)
+def repair(pts, tris, nbr, m, max_flips):
+    """Make a triangulation whose points moved Delaunay again by edge flips.
+
+    First any triangle the motion turned clockwise (typically a flat one along the hull
+    whose middle point crossed the line of the other two) is unfolded by flipping one of its
+    sides, the one that leaves both new triangles counter-clockwise. Then Lawson's flips:
+    each side whose opposite point lies inside the circumcircle is flipped and the two new
+    triangles are checked again, until no side is illegal. Returns the number of flips, or
+    -1 (a fold no flip undoes, or more than ``max_flips``: cocircular round-off); the caller
+    then triangulates from scratch."""
+    flips = 0
+    unfolded = False
+    for _ in range(8):
+        folded = 0
+        for t in range(m):
+            if _area2(pts, tris, t) > 0.0:
+                continue
+            folded += 1
+            for e in range(3):
+                if _flip(pts, tris, nbr, t, e, False) >= 0:
+                    flips += 1
+                    break
+        if folded == 0:
+            unfolded = True
+            break
+    if not unfolded:
+        return -1
+    # one sweep checks each side once (from the triangle with the smaller index); triangles
+    # a flip changed go on a stack and have all their sides checked again
+    stack = np.empty(m, dtype=np.int64)
+    queued = np.zeros(m, dtype=np.bool_)
+    top = 0
+    for t in range(m):
+        for e in range(3):
+            if nbr[t, e] <= t or not _illegal(pts, tris, nbr, t, e):
+                continue
+            o = _flip(pts, tris, nbr, t, e, True)
+            if o < 0:
+                continue
+            flips += 1
+            for s in (t, o):
+                if not queued[s]:
+                    queued[s] = True
+                    stack[top] = s
+                    top += 1
+            break
+    while top > 0:
+        top -= 1
+        t = stack[top]
+        queued[t] = False
+        for e in range(3):
+            if nbr[t, e] < 0 or not _illegal(pts, tris, nbr, t, e):
+                continue
+            o = _flip(pts, tris, nbr, t, e, True)
+            if o < 0:
+                continue
+            flips += 1
+            if flips > max_flips:
+                return -1
+            for s in (t, o):
+                if not queued[s]:
+                    queued[s] = True
+                    stack[top] = s
+                    top += 1
+            break  # t changed: its sides are checked again when it comes round
+    return flips
+
+
+@njit(cache=True)
+def sort_triangles(tris, nbr, rank):
+    """The triangles reordered by the smallest ``rank`` of their corners (a counting sort,
+    stable), with the adjacency renumbered to match.
+
+    The per-cell pass visits cells in row order and, for each, the triangles around it; with
+    the triangles in this order those are close together in memory. On a large sheet that
+    halves the pass's time (it is bound by cache misses); no number changes, since every
+    product is summed in an order set by coordinates alone."""
+    m = tris.shape[0]
+    k = rank.shape[0]
+    key = np.empty(m, dtype=np.int64)
+    count = np.zeros(k + 1, dtype=np.int64)
+    for t in range(m):
+        r = min(rank[tris[t, 0]], rank[tris[t, 1]], rank[tris[t, 2]])
+        key[t] = r
+        count[r + 1] += 1
+    for r in range(k):
+        count[r + 1] += count[r]
+    slot = np.empty(m, dtype=np.int64)
+    for t in range(m):
+        slot[t] = count[key[t]]
+        count[key[t]] += 1
+    out_t = np.empty_like(tris)
+    out_n = np.empty_like(nbr)
+    for t in range(m):
+        s = slot[t]
+        for c in range(3):
+            out_t[s, c] = tris[t, c]
+            o = nbr[t, c]
+            out_n[s, c] = slot[o] if o >= 0 else -1
+    return out_t, out_n

@@ -1,0 +1,141 @@
+"""Compiled loops for the copies of cells across the periodic seam: which copies the strip
+needs, the images themselves, and the kept mesh's bookkeeping of them from step to step
+(``tracking.py``: windings through wraps, the copies still missing, the output order).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def seam_copies(points, height, margin):
+    """(point, winding) of every copy the strip needs, in this order: each point (winding 0),
+    then the image of each point with y < margin (winding +1, at y + height), then of each
+    with y >= height - margin (winding -1, at y - height), points ascending."""
+    n = points.shape[0]
+    lo = 0
+    hi = 0
+    for i in range(n):
+        lo += points[i, 1] < margin
+        hi += points[i, 1] >= height - margin
+    src = np.empty(n + lo + hi, dtype=np.int64)
+    wind = np.zeros(n + lo + hi, dtype=np.int64)
+    for i in range(n):
+        src[i] = i
+    r = n
+    for w in (1, -1):
+        for i in range(n):
+            if (points[i, 1] < margin) if w == 1 else (points[i, 1] >= height - margin):
+                src[r] = i
+                wind[r] = w
+                r += 1
+    return src, wind
+
+
+@njit(cache=True)
+def periodic_images(points, height, margin):
+    """The points followed by their images across the seam (``seam_copies``): (points
+    (K, 2), the point each row copies)."""
+    src, wind = seam_copies(points, height, margin)
+    ext = np.empty((src.shape[0], 2))
+    for r in range(src.shape[0]):
+        i = src[r]
+        if wind[r] == 0:
+            ext[r, 0] = points[i, 0]
+            ext[r, 1] = points[i, 1]
+        elif wind[r] == 1:  # numpy's points + (0.0, height)
+            ext[r, 0] = points[i, 0] + 0.0
+            ext[r, 1] = points[i, 1] + height
+        else:  # numpy's points - (0.0, height)
+            ext[r, 0] = points[i, 0] - 0.0
+            ext[r, 1] = points[i, 1] - height
+    return ext, src
+
+
+@njit(cache=True)
+def follow_copies(positions, last_y, src, wind, h, margin, inner_lo, inner_hi):
+    """Move the tracked copies to the new positions and list the copies the strip lacks.
+
+    A cell whose y jumped by more than half the strip height wrapped, and each of its copies
+    absorbs the jump in its winding (a copy of winding w sits at y + w h). The copies the
+    strip needs are ``seam_copies``; the missing ones are listed in that order. Returns (windings,
+    moved copies (K, 2), missing cells, their windings, stale copies (kept but no longer
+    needed), the largest |winding|, a copy left the box [inner_lo, inner_hi])."""
+    n = positions.shape[0]
+    n_old = last_y.shape[0]
+    k = src.shape[0]
+    delta = np.zeros(n_old, dtype=np.int64)
+    for c in range(n_old):
+        jump = positions[c, 1] - last_y[c]
+        if abs(jump) > 0.5 * h:
+            delta[c] = -1 if jump > 0.0 else 1
+    new_wind = np.empty(k, dtype=np.int64)
+    moved = np.empty((k, 2))
+    outside = False
+    widest = 0
+    present = np.zeros((n, 3), dtype=np.bool_)  # which of windings -1, 0, 1 each cell has
+    for c in range(k):
+        s = src[c]
+        w = wind[c] + (delta[s] if s < n_old else 0)
+        new_wind[c] = w
+        x = positions[s, 0]
+        y = positions[s, 1] + w * h
+        moved[c, 0] = x
+        moved[c, 1] = y
+        if x < inner_lo[0] or y < inner_lo[1] or x > inner_hi[0] or y > inner_hi[1]:
+            outside = True
+        widest = max(widest, abs(w))
+        if abs(w) <= 1:
+            present[s, w + 1] = True
+    need_src, need_wind = seam_copies(positions, h, margin)
+    missing = 0
+    for r in range(need_src.shape[0]):
+        missing += not present[need_src[r], need_wind[r] + 1]
+    add_src = np.empty(missing, dtype=np.int64)
+    add_wind = np.empty(missing, dtype=np.int64)
+    j = 0
+    for r in range(need_src.shape[0]):
+        if not present[need_src[r], need_wind[r] + 1]:
+            add_src[j] = need_src[r]
+            add_wind[j] = need_wind[r]
+            j += 1
+    needed = need_src.shape[0]
+    stale = k - (needed - missing)
+    return new_wind, moved, add_src, add_wind, stale, widest, outside
+
+
+@njit(cache=True)
+def output_order(src, wind, n, pts, tris):
+    """The tracked mesh in output order: the copy of each cell inside the strip first, in
+    row order, then the other images in tracked order, then the fixed points (rows from
+    ``len(src)``). Returns (label: output row of each tracked point, the points, their
+    cells (-1 for fixed points) and the triangles, all in output rows)."""
+    k = src.shape[0]
+    total = pts.shape[0]
+    order = np.empty(total, dtype=np.int64)
+    j = n
+    for c in range(k):
+        if wind[c] == 0:
+            order[src[c]] = c
+        else:
+            order[j] = c
+            j += 1
+    for c in range(k, total):
+        order[c] = c
+    label = np.empty(total, dtype=np.int64)
+    out_pts = np.empty((total, 2))
+    source = np.full(total, -1, dtype=np.int64)
+    for r in range(total):
+        c = order[r]
+        label[c] = r
+        out_pts[r, 0] = pts[c, 0]
+        out_pts[r, 1] = pts[c, 1]
+        if c < k:
+            source[r] = src[c]
+    out_tris = np.empty_like(tris)
+    for t in range(tris.shape[0]):
+        for i in range(3):
+            out_tris[t, i] = label[tris[t, i]]
+    return label, out_pts, source, out_tris

@@ -1,0 +1,268 @@
+"""Compiled loops over the Delaunay triangulation of cells and ghosts: the Voronoi products.
+
+Every Voronoi product of a cell is a sum over the Delaunay triangles around it, and every
+Delaunay edge p -> q of a counter-clockwise triangle has exactly one other triangle across it
+(the neighbour opposite the third corner). One pass over the triangles therefore gives areas,
+centroids, furthest vertices and the directed neighbour edges with their dual lengths, with no
+sorting or set operations. The loops are compiled with numba (cached on disk, so only the
+first run of a new installation pays the compilation). Conventions: ``delaunay_kernels``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .delaunay_kernels import _next, _prev
+from .seam_kernels import periodic_images
+
+
+@njit(cache=True)
+def with_ghosts(points, source, ghosts, height, margin, tris, nbr):
+    """The cells' mesh points followed by the ghosts and their images across the seam within
+    ``margin`` (``periodic_images``), with each point's cell (-1 for
+    ghosts) and ghost (-1 for the rest); and the triangles copied into arrays with room for
+    the insertion of every ghost. Returns (points, owner, ghost_index, tris, nbr, changed)."""
+    k = points.shape[0]
+    gext, gsrc = periodic_images(ghosts, height, margin)
+    total = k + gext.shape[0]
+    ext = np.empty((total, 2))
+    owner = np.full(total, -1, dtype=np.int64)
+    ghost_index = np.full(total, -1, dtype=np.int64)
+    for i in range(k):
+        ext[i, 0] = points[i, 0]
+        ext[i, 1] = points[i, 1]
+        owner[i] = source[i]
+    for r in range(gext.shape[0]):
+        ext[k + r, 0] = gext[r, 0]
+        ext[k + r, 1] = gext[r, 1]
+        ghost_index[k + r] = gsrc[r]
+    m = tris.shape[0]
+    out_t = np.empty((m + 2 * (total - k), 3), dtype=np.int64)
+    out_n = np.empty_like(out_t)
+    for t in range(m):  # (loops: a slice assignment costs seconds of compilation)
+        for c in range(3):
+            out_t[t, c] = tris[t, c]
+            out_n[t, c] = nbr[t, c]
+    changed = np.zeros(out_t.shape[0], dtype=np.bool_)
+    return ext, owner, ghost_index, out_t, out_n, changed
+
+
+@njit(cache=True)
+def voronoi_cells(pts, tris, nbr, cc, n, frame0, frame1):
+    """Per-cell products for the first ``n`` points (rows frame0:frame1 are a far frame: a
+    cell that reaches it is open, like one on the hull).
+
+    Returns (areas (n,), moments (n, 2) about the particle, furthest vertex distance (n,, 0
+    for a cell in no triangle) and the vertex (n, 2), edge arrays grouped by source cell:
+    src, dst, length,
+    the first cell with an open star (-1 if none), the first cell in no triangle (-1)).
+
+    Each corner (t, k) of a cell p adds the two sub-triangles (p, mid(p,q), c_t) and
+    (p, c_t, mid(p,r)) with q, r the next and previous corners: summed over the star they give
+    the exact polygon area and first moment, obtuse triangles included. A cell's corners are
+    taken in the order of their q (by coordinates), so every sum is rounded the same way
+    whatever the numbering of points and triangles (a kept mesh and a fresh one agree to
+    the last bit)."""
+    m = tris.shape[0]
+    count = np.zeros(n + 1, dtype=np.int64)
+    for t in range(m):
+        for k in range(3):
+            p = tris[t, k]
+            if p < n:
+                count[p + 1] += 1
+    lost = -1
+    for p in range(n):
+        if count[p + 1] == 0:
+            lost = p
+            break
+    for p in range(n):
+        count[p + 1] += count[p]
+    e = count[n]
+    ct = np.empty(e, dtype=np.int64)  # corner: triangle and position, grouped by cell
+    ck = np.empty(e, dtype=np.int64)
+    fill = count[:n].copy()
+    for t in range(m):
+        for k in range(3):
+            p = tris[t, k]
+            if p < n:
+                ct[fill[p]] = t
+                ck[fill[p]] = k
+                fill[p] += 1
+    area = np.zeros(n)
+    mom = np.zeros((n, 2))
+    far = np.full(n, -1.0)
+    far_t = np.full(n, -1, dtype=np.int64)
+    src = np.empty(e, dtype=np.int64)
+    dst = np.empty(e, dtype=np.int64)
+    length = np.empty(e)
+    open_cell = -1
+    widest = 0
+    for p in range(n):
+        widest = max(widest, count[p + 1] - count[p])
+    qx = np.empty(widest)  # the star of one cell: coordinates of each corner's q
+    qy = np.empty(widest)
+    for p in range(n):
+        lo = count[p]
+        hi = count[p + 1]
+        for i in range(lo, hi):  # insertion sort of the star by q (x, then y)
+            t0 = ct[i]
+            k0 = ck[i]
+            q0 = tris[t0, _next(k0)]
+            x0 = pts[q0, 0]
+            y0 = pts[q0, 1]
+            j = i - 1
+            while j >= lo and (x0 < qx[j - lo] or (x0 == qx[j - lo] and y0 < qy[j - lo])):
+                ct[j + 1] = ct[j]
+                ck[j + 1] = ck[j]
+                qx[j + 1 - lo] = qx[j - lo]
+                qy[j + 1 - lo] = qy[j - lo]
+                j -= 1
+            ct[j + 1] = t0
+            ck[j + 1] = k0
+            qx[j + 1 - lo] = x0
+            qy[j + 1 - lo] = y0
+        px = pts[p, 0]
+        py = pts[p, 1]
+        # the sums in locals (numba cannot keep area[p] in a register: arrays may alias)
+        ar = 0.0
+        m0 = 0.0
+        m1 = 0.0
+        fd = -1.0
+        ft = -1
+        for j in range(lo, hi):
+            t = ct[j]
+            k = ck[j]
+            q = tris[t, _next(k)]
+            r = tris[t, _prev(k)]
+            cx = cc[t, 0] - px
+            cy = cc[t, 1] - py
+            mqx = 0.5 * (pts[q, 0] - px)
+            mqy = 0.5 * (pts[q, 1] - py)
+            mrx = 0.5 * (pts[r, 0] - px)
+            mry = 0.5 * (pts[r, 1] - py)
+            a1 = 0.5 * (mqx * cy - mqy * cx)
+            a2 = 0.5 * (cx * mry - cy * mrx)
+            ar += a1 + a2
+            m0 += (a1 * (mqx + cx) + a2 * (cx + mrx)) / 3.0
+            m1 += (a1 * (mqy + cy) + a2 * (cy + mry)) / 3.0
+            d = np.sqrt(cx * cx + cy * cy)
+            if d > fd:
+                fd = d
+                ft = t
+            # both sides of p in this triangle need a triangle across for a closed star
+            if open_cell < 0 and (nbr[t, _next(k)] < 0 or nbr[t, _prev(k)] < 0
+                                  or frame0 <= q < frame1 or frame0 <= r < frame1):
+                open_cell = p
+            src[j] = p
+            dst[j] = q
+            other = nbr[t, _prev(k)]  # the triangle right of p -> q
+            if other < 0:
+                length[j] = np.inf
+            else:
+                dx = cc[t, 0] - cc[other, 0]
+                dy = cc[t, 1] - cc[other, 1]
+                length[j] = np.sqrt(dx * dx + dy * dy)
+        area[p] = ar
+        mom[p, 0] = m0
+        mom[p, 1] = m1
+        far[p] = fd
+        far_t[p] = ft
+    far_pt = np.full((n, 2), np.nan)  # the furthest vertex itself (NaN for a lost cell)
+    for p in range(n):
+        t = far_t[p]
+        if t >= 0:
+            far_pt[p, 0] = cc[t, 0]
+            far_pt[p, 1] = cc[t, 1]
+        else:
+            far[p] = 0.0
+    return area, mom, far, far_pt, src, dst, length, open_cell, lost
+
+
+@njit(cache=True, error_model="numpy")
+def centroids(positions, moments, areas):
+    """positions + moments / areas: each polygon's centroid from its first moment about the
+    particle (NaN or inf for a cell of zero area, as numpy's division gives)."""
+    out = np.empty_like(positions)
+    for i in range(positions.shape[0]):
+        out[i, 0] = positions[i, 0] + moments[i, 0] / areas[i]
+        out[i, 1] = positions[i, 1] + moments[i, 1] / areas[i]
+    return out
+
+
+@njit(cache=True)
+def contacts(src, dst, length, owner, pts, n, shortest):
+    """The edges between cells (not ghosts) whose dual Voronoi edge is longer than
+    ``shortest``: rows i, neighbour cells j, separations r_i - r_j, edge lengths."""
+    e = 0
+    for k in range(src.shape[0]):
+        if owner[dst[k]] >= 0 and length[k] > shortest:
+            e += 1
+    i = np.empty(e, dtype=np.int64)
+    j = np.empty(e, dtype=np.int64)
+    sep = np.empty((e, 2))
+    ln = np.empty(e)
+    c = 0
+    for k in range(src.shape[0]):
+        w = dst[k]
+        if owner[w] >= 0 and length[k] > shortest:
+            p = src[k]
+            i[c] = p
+            j[c] = owner[w]
+            sep[c, 0] = pts[p, 0] - pts[w, 0]
+            sep[c, 1] = pts[p, 1] - pts[w, 1]
+            ln[c] = length[k]
+            c += 1
+    return i, j, sep, ln
+
+
+@njit(cache=True)
+def front_bias(src, dst, length, ghost_index, front, pts, centroids, n, shortest):
+    """g_i: the unit vector of the summed vectors from each cell's centroid to the front
+    ghosts it shares a Voronoi edge with (zero for cells that touch none)."""
+    g = np.zeros((n, 2))
+    for k in range(src.shape[0]):
+        gi = ghost_index[dst[k]]
+        if gi >= 0 and length[k] > shortest and front[gi]:
+            p = src[k]
+            g[p, 0] += pts[dst[k], 0] - centroids[p, 0]
+            g[p, 1] += pts[dst[k], 1] - centroids[p, 1]
+    for p in range(n):
+        norm = np.hypot(g[p, 0], g[p, 1])
+        if norm > 0.0:
+            g[p, 0] = g[p, 0] / norm
+            g[p, 1] = g[p, 1] / norm
+    return g
+
+
+# -- reductions over the neighbour edges --------------------------------------------------------
+@njit(cache=True)
+def smallest_around(values, i, j):
+    """For each cell, the smallest of its own value and those of its neighbours j over the
+    edges i -> j (a NaN anywhere in that set wins, as with ``np.minimum``)."""
+    out = values.copy()
+    k = 0
+    e = i.shape[0]
+    while k < e:  # the edges come grouped by i: one running minimum per run
+        c = i[k]
+        low = out[c]
+        while k < e and i[k] == c:
+            v = values[j[k]]
+            if v < low or v != v:
+                low = v
+            k += 1
+        out[c] = low
+    return out
+
+
+@njit(cache=True)
+def sum_differences(i, j, values, n):
+    """(n, 2): for each cell i, the sum over its edges i -> j of values[j] - values[i], added
+    edge by edge in order (the same rounding as ``sum_per_cell`` of the differences)."""
+    out = np.zeros((n, 2))
+    for k in range(i.shape[0]):
+        a = i[k]
+        b = j[k]
+        out[a, 0] += values[b, 0] - values[a, 0]
+        out[a, 1] += values[b, 1] - values[a, 1]
+    return out
