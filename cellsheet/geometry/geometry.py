@@ -22,7 +22,7 @@ Products (the names rules list in ``needs``):
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import attrs
 import numpy as np
@@ -80,6 +80,36 @@ def sum_differences(rows: np.ndarray, cols: np.ndarray, values: np.ndarray,
 DEGENERATE_EDGE = 1e-9
 
 
+class Tessellation(NamedTuple):
+    """The Delaunay triangulation every product of one configuration is read from."""
+
+    points: np.ndarray  # (K, 2): the cells' mesh, then the ghosts and their images
+    owner: np.ndarray  # (K,) cell of each point, -1 for ghosts, anchors and frame
+    ghost_index: np.ndarray  # (K,) ghost of each point, -1 for the rest
+    triangles: np.ndarray  # (M, 3) counter-clockwise
+    neighbours: np.ndarray  # (M, 3) triangle opposite each corner, -1 on the hull
+    circumcentres: np.ndarray  # (M, 2)
+    frame: tuple  # (first, end) rows of the anchors and frame corners
+
+
+class Edges(NamedTuple):
+    """Directed Delaunay edges p -> w of the cells, grouped by cell."""
+
+    src: np.ndarray  # (E,) cell p
+    dst: np.ndarray  # (E,) point w (a row of ``Tessellation.points``)
+    length: np.ndarray  # (E,) length of the dual Voronoi edge (inf on the hull)
+
+
+class CellSums(NamedTuple):
+    """The per-cell pass over the triangles (``voronoi_kernels.voronoi_cells``)."""
+
+    areas: np.ndarray  # (N,)
+    moments: np.ndarray  # (N, 2) first moment of each polygon about its particle
+    far_distance: np.ndarray  # (N,) distance of the furthest Voronoi vertex
+    far_point: np.ndarray  # (N, 2) that vertex
+    edges: Edges
+
+
 class Geometry:
     """Lazy Voronoi geometry of ``positions`` (N, 2) inside ``boundary``."""
 
@@ -107,7 +137,7 @@ class Geometry:
         return self.boundary.ghosts(self.positions, mesh)
 
     @cached_property
-    def _mesh(self):
+    def _mesh(self) -> Tessellation:
         """Extended point set, owners, triangles, their adjacency and circumcentres.
 
         Points: the cells' mesh (cells, their images, the frame), then the ghosts and their
@@ -135,14 +165,15 @@ class Geometry:
         else:
             tris, nbr = delaunay_adjacency(ext, b.backend)
             cc, _ = circumcentres(ext, tris)
-        return ext, owner, ghost_index, tris, nbr, cc, mesh.frame
+        return Tessellation(ext, owner, ghost_index, tris, nbr, cc, mesh.frame)
 
     @cached_property
-    def _cells(self):
+    def _cells(self) -> CellSums:
         """One compiled pass over the triangles: per-cell sums and the directed edges."""
-        ext, _, _, tris, nbr, cc, frame = self._mesh
+        t = self._mesh
         (area, mom, far, far_pt, src, dst, length, open_cell,
-         lost) = voronoi_kernels.voronoi_cells(ext, tris, nbr, cc, self.n, frame[0], frame[1])
+         lost) = voronoi_kernels.voronoi_cells(t.points, t.triangles, t.neighbours,
+                                               t.circumcentres, self.n, t.frame[0], t.frame[1])
         if lost >= 0:
             self._lost(lost)
         if open_cell >= 0:
@@ -150,7 +181,7 @@ class Geometry:
                 "cell is on the hull of the tessellation (its Voronoi region is open): the "
                 "ghosts do not enclose it; check boundary.r_offset and ghost_spacing",
                 step=self.step, cell=int(self.ids[open_cell]))
-        return area, mom, far, far_pt, (src, dst, length)
+        return CellSums(area, mom, far, far_pt, Edges(src, dst, length))
 
     def _lost(self, k: int) -> None:
         """A cell in no Delaunay triangle has no Voronoi region: it coincides with another
@@ -167,7 +198,7 @@ class Geometry:
     def _corners(self):
         """One row per (triangle, corner) whose corner is an original real cell, grouped by
         cell: cell p and triangle t (for the polygons)."""
-        _, _, _, tris, _, _, _ = self._mesh
+        tris = self._mesh.triangles
         t = np.repeat(np.arange(len(tris)), 3)
         p = tris.ravel()
         sel = np.flatnonzero(p < self.n)
@@ -178,26 +209,25 @@ class Geometry:
     @cached_property
     def areas(self) -> np.ndarray:
         self._mark("areas")
-        return self._cells[0]
+        return self._cells.areas
 
     @cached_property
     def centroids(self) -> np.ndarray:
         self._mark("centroids")
-        return voronoi_kernels.centroids(self.positions, self._cells[1], self.areas)
+        return voronoi_kernels.centroids(self.positions, self._cells.moments, self.areas)
 
     @cached_property
-    def _edges(self):
+    def _edges(self) -> Edges:
         """Directed Delaunay edges p -> w of original cells with their dual edge length,
         grouped by cell."""
-        return self._cells[4]
+        return self._cells.edges
 
     @cached_property
     def neighbours(self) -> "Neighbours":
         self._mark("neighbours")
-        ext, owner, _, _, _, _, _ = self._mesh
-        src, dst, length = self._edges
-        i, j, sep, ln = voronoi_kernels.contacts(src, dst, length, owner, ext, self.n,
-                                                 DEGENERATE_EDGE)
+        t, e = self._mesh, self._edges
+        i, j, sep, ln = voronoi_kernels.contacts(e.src, e.dst, e.length, t.owner, t.points,
+                                                 self.n, DEGENERATE_EDGE)
         return Neighbours(i=i, j=j, separation=sep, edge_length=ln)
 
     @cached_property
@@ -209,34 +239,33 @@ class Geometry:
     def vertices(self) -> "FurthestVertex":
         """Furthest Voronoi vertex of each cell (the division axis)."""
         self._mark("vertices")
-        _, _, far, far_pt, _ = self._cells
-        return FurthestVertex(point=far_pt, distance=far)
+        c = self._cells
+        return FurthestVertex(point=c.far_point, distance=c.far_distance)
 
     @cached_property
     def front_ghosts(self) -> np.ndarray:
         """g_i (N, 2): unit vector of the summed centroid -> front-ghost vectors, else 0."""
         self._mark("front_ghosts")
-        ext, _, ghost_index, _, _, _, _ = self._mesh
-        src, dst, length = self._edges
-        return voronoi_kernels.front_bias(src, dst, length, ghost_index, self.ghosts.front,
-                                          ext, self.centroids, self.n, DEGENERATE_EDGE)
+        t, e = self._mesh, self._edges
+        return voronoi_kernels.front_bias(e.src, e.dst, e.length, t.ghost_index,
+                                          self.ghosts.front, t.points, self.centroids, self.n,
+                                          DEGENERATE_EDGE)
 
     @cached_property
     def ghost_contact(self) -> np.ndarray:
         """(N,) bool: the cell shares a Voronoi edge (longer than the degenerate length) with a
         ghost, i.e. it is closed by the boundary construction on one side."""
         self._mark("ghost_contact")
-        _, _, ghost_index, _, _, _, _ = self._mesh
-        src, dst, length = self._edges
-        hit = (ghost_index[dst] >= 0) & (length > DEGENERATE_EDGE)
-        return np.bincount(src[hit], minlength=self.n) > 0
+        ghost_index, e = self._mesh.ghost_index, self._edges
+        hit = (ghost_index[e.dst] >= 0) & (e.length > DEGENERATE_EDGE)
+        return np.bincount(e.src[hit], minlength=self.n) > 0
 
     @cached_property
     def polygons(self) -> "Polygons":
         """Each cell's Voronoi polygon, vertices counter-clockwise around the particle."""
         self._mark("polygons")
         self._cells  # fails clearly on lost or open cells
-        ext, _, _, _, _, cc, _ = self._mesh
+        ext, cc = self._mesh.points, self._mesh.circumcentres
         p, t = self._corners
         rel = cc[t] - ext[p]
         ang = np.arctan2(rel[:, 1], rel[:, 0])
