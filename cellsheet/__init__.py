@@ -9,13 +9,7 @@ Compose a model in Python::
     sim.tissue.cells[0].area
 """
 
-from importlib.metadata import PackageNotFoundError, version
-
-try:
-    __version__ = version("cellsheet")
-except PackageNotFoundError:  # pragma: no cover - running from a source tree
-    __version__ = "0.0.0+source"
-
+from ._version import __version__
 from .boundary import Boundary
 from .errors import (CellsheetError, EnsembleError, InitialConditionError,
                      NumericalInstabilityError, OutputError, PluginError, SceneError)

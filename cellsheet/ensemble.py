@@ -12,7 +12,7 @@ Each task writes one HDF5 file ``DIR/c{condition}_r{run}.h5`` with the FrameWrit
 Checkpointer of ``cellsheet run``. ``DIR/index.json`` lists the conditions, and for every run
 its seed, file and status; it is rewritten as runs finish. Running the same command again
 skips finished runs (their file holds the last step), continues partial files that hold a
-checkpoint (``cellsheet.io.checkpoint.resume``: bit-identical) and redoes the others.
+checkpoint (``cellsheet.runner.resume_run``: bit-identical) and redoes the others.
 """
 
 from __future__ import annotations
@@ -265,7 +265,7 @@ def run_task(spec: dict) -> dict:
 
 # -- the index -------------------------------------------------------------------------------
 def _index(plan: Plan, status: dict) -> dict:
-    from . import __version__
+    from ._version import __version__
 
     return {
         "cellsheet_version": __version__,

@@ -175,3 +175,12 @@ def resume_run(path, *, steps: int | None = None, registry: dict | None = None,
         writer.release()
         raise
     return Run(sim, writer, ckpt)
+
+
+def resume(path, *, steps: int | None = None, registry: dict | None = None):
+    """(Simulation, FrameWriter) continuing the run stored in ``path``: ``resume_run``
+    without the ``Run`` around them, for scripts that step the simulation themselves (the
+    writer holds the file's lock until ``writer.release()`` or the simulation's ``with``
+    block ends)."""
+    run = resume_run(path, steps=steps, registry=registry)
+    return run.sim, run.writer

@@ -15,7 +15,8 @@ import pytest
 import cellsheet
 from cellsheet.errors import Interrupted, OutputError
 from cellsheet.io import FrameWriter
-from cellsheet.io.checkpoint import Checkpointer, resume
+from cellsheet.io.checkpoint import Checkpointer
+from cellsheet.runner import resume
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENE = ROOT / "examples" / "hexanematic.toml"

@@ -19,6 +19,13 @@ lie in the strip). A slot that fails is never used silently: the other slot is u
 is intact and one sequence number older (its frames are then recomputed), otherwise the
 checkpoint is refused with one line.
 
+A checkpoint holds the tissue columns, the step, the next id and the random state, not the
+cells' mesh that a run keeps from step to step (``geometry.tracking.MeshTracker``). Resuming
+(``cellsheet.runner.resume_run``) restores that state with ``Simulation.load_state``, which
+starts a new tracker: the first step after it triangulates the cells afresh and keeps that
+mesh from there. A fresh mesh and a kept one give the same products to the last bit
+(``tests/test_tracking.py``), so the continued run is bit-identical to an uninterrupted one.
+
 Only fixed-size datasets are used: variable-length strings live in HDF5's global heap,
 which is not safe to rewrite under SWMR (a kill there left files that could not be read).
 """
@@ -219,13 +226,6 @@ def _inconsistency(h5: h5py.File, state: dict) -> str | None:
     return None
 
 
-def has_checkpoint(h5: h5py.File) -> bool:
-    grp = h5.get("checkpoint")
-    if grp is None or grp.attrs.get("format") != FORMAT:
-        return False
-    return int(grp["current"][1]) > 0
-
-
 class Checkpointer(Rule):
     """Observer that rewrites the checkpoint every ``every`` steps (into the writer's file)."""
 
@@ -277,14 +277,3 @@ def load_resume_state(path) -> tuple[dict | None, str, int, str]:
         raise OutputError(f"cannot resume from {path}: its stored scene is not TOML ({exc})") \
             from None
     return state, scene_text, seed, base_dir
-
-
-def resume(path, *, steps: int | None = None, registry: dict | None = None):
-    """A Simulation (and its writer) continuing the run stored in ``path``.
-
-    Kept for scripts; ``cellsheet.runner.resume_run`` is the same with the file lock and the
-    rest of a run's wiring."""
-    from ..runner import resume_run
-
-    run = resume_run(path, steps=steps, registry=registry)
-    return run.sim, run.writer

@@ -19,6 +19,7 @@ import numpy as np
 
 from ..errors import OutputError
 from ..hooks import Rule, hookimpl
+from .checkpoint import create_checkpoint_group
 from .integrity import check_readable, live_writer
 from .lock import FileLock
 from .space import abandon, chunk_growth, held_stderr, lack_of_space
@@ -205,7 +206,7 @@ class FrameWriter(Rule):
 
     # -- file lifecycle ----------------------------------------------------------------------
     def _open(self, sim) -> None:
-        from .. import __version__
+        from .._version import __version__
         from ..scene import scene_to_toml
 
         try:
@@ -237,8 +238,6 @@ class FrameWriter(Rule):
                                   chunks=(256,))
             f.create_dataset("vertices", shape=(0, 2), maxshape=(None, 2), dtype=np.float64,
                              chunks=(16384, 2))
-        from .checkpoint import create_checkpoint_group
-
         create_checkpoint_group(f, sim)
         f.swmr_mode = True
         self.file = f
