@@ -21,14 +21,9 @@ import numpy as np
 
 from ..hooks.manager import SINGLE_PROVIDER, available_rules, make_manager
 from .invariants import DivisionMomentumCheck, check_finite, check_simulation
+from .reference import DIVISION_RULES, REFERENCE_RULES
 
 __all__ = ["REFERENCE_RULES", "DIVISION_RULES", "reference_scene", "simulation", "check_rule"]
-
-# the rules of examples/hexanematic.toml; their defaults are the reference values
-REFERENCE_RULES = ("euler_maruyama", "velocity_damping", "propulsion", "pair_potential", "wall",
-                   "motility_decay", "ou_noise", "alignment", "front_bias", "division",
-                   "division_timer", "area_gate", "velocity_gate", "shape_gate")
-DIVISION_RULES = ("division", "division_timer", "area_gate", "velocity_gate", "shape_gate")
 
 DRIFTS = ("cellsheet_velocity_drift", "cellsheet_motility_drift")
 # hooks that must leave the tissue as they found it
@@ -55,8 +50,8 @@ def simulation(scene=None, positions=None, *, rules=(), observers=(), seed=None,
     path (a temporary .npy file, removed once the simulation is built), so they are validated
     like a user's file. ``rules``, ``observers``, ``seed`` and ``registry`` are passed on to
     ``Simulation``."""
-    from .. import Simulation, scene_from_dict
-    from ..scene import Scene
+    from ..scene import Scene, scene_from_dict
+    from ..scheduler import Simulation
 
     scene = reference_scene() if scene is None else scene
     with tempfile.TemporaryDirectory(prefix="cellsheet-testing-") as tmp:

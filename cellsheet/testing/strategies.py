@@ -37,7 +37,7 @@ from hypothesis import assume
 from hypothesis import strategies as st
 
 from ..initial import hexagonal_sheet
-from .rules import DIVISION_RULES, REFERENCE_RULES
+from .reference import DIVISION_RULES, REFERENCE_RULES
 
 __all__ = ["KINDS", "VALID_KINDS", "positions", "random_sheets", "hexagonal_patches",
            "square_lattices", "collinear_rows", "with_duplicate", "with_near_coincident",
