@@ -100,3 +100,14 @@ class CalibrationError(SceneError):
     and key where known."""
 
     exit_code = 6
+
+
+class WindowError(CellsheetError, ValueError):
+    """A quantity asked for over a time window the run does not cover: the run is shorter
+    than the window, or the window holds too few frames. ``what`` names the quantity and
+    ``reason`` the window and the run, e.g. "run of 0.6 hr is shorter than the fit window
+    t ≥ 10 hr". The results table shows such a row as "not measured (reason)"."""
+
+    def __init__(self, what: str, reason: str):
+        self.what, self.reason = what, reason
+        super().__init__(f"{what}: {reason}")

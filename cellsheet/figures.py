@@ -45,7 +45,7 @@ from .analysis.comparison import (ConditionRuns, comparison_table, kappa, kappa_
 from .analysis.rundata import (MAP_TIMES, PROFILE_TIMES, RunData, load_run,  # noqa: F401
                                select_frames)
 from .analysis.snapshot import run_boundary
-from .errors import OutputError
+from .errors import OutputError, WindowError
 from .io import open_run
 
 DPI = 110
@@ -324,8 +324,13 @@ def fig3_series(fam: Family, data: dict, out: Path) -> Path:
             st = ensemble_stats(a)
             label = c.label
             if field == "border":
-                fits = [border_speed(rd.series.time, rd.series.border) for rd in runs]
-                slopes = [f.slope for f in fits if np.isfinite(f.slope)]
+                slopes = []
+                for rd in runs:
+                    try:
+                        slopes.append(border_speed(rd.series.time, rd.series.border).slope)
+                    except WindowError:  # a run shorter than the fit window: no speed
+                        continue
+                slopes = [v for v in slopes if np.isfinite(v)]
                 if slopes:
                     s = ensemble_stats([[v] for v in slopes])
                     err = f" ± {s.sem[0]:.2f}" if len(slopes) > 1 else ""

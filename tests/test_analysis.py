@@ -12,6 +12,7 @@ from cellsheet.analysis import (PERIPHERAL_AREA, Snapshot, bin_index, border_spe
                                 polarity, polygon_areas, polygon_centroids, profiles,
                                 time_series, vector_field)
 from cellsheet.analysis.snapshot import load_snapshot, run_boundary
+from cellsheet.errors import WindowError
 from cellsheet.initial import hexagonal_sheet
 from cellsheet.io import FrameWriter, open_run
 
@@ -173,7 +174,13 @@ def test_border_speed_of_a_linear_border():
     assert fit.intercept == pytest.approx(25.0)
     assert fit.n == 91
     assert border_speed(t, xb, t_min=0.0, t_max=10.0).slope == pytest.approx(5.0)
-    assert np.isnan(border_speed(t[:5], xb[:5]).slope)  # nothing after 10 hr
+    # a run that ends before the fit window starts: one clear error, not a NaN slope
+    with pytest.raises(WindowError, match=r"^border speed: run of 4 hr is shorter than the "
+                                          r"fit window t ≥ 10 hr$"):
+        border_speed(t[:5], xb[:5])
+    with pytest.raises(WindowError, match="fit window t ≥ 100 hr holds 1 frame of this run, "
+                                          "a line needs 2"):
+        border_speed(t, xb, t_min=100.0)
 
 
 @pytest.fixture(scope="module")

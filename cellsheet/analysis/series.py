@@ -9,6 +9,7 @@ from pathlib import Path
 import attrs
 import numpy as np
 
+from ..errors import WindowError
 from .observables import PERIPHERAL_AREA
 
 BORDER_FIT_START = 10.0  # hr: x_b(t) is close to linear after t ≈ 10 hr (paper)
@@ -87,15 +88,26 @@ class LineFit:
 
 def border_speed(time, border, t_min: float = BORDER_FIT_START,
                  t_max: float | None = None) -> LineFit:
-    """Least-squares line through x_b(t) for t_min ≤ t (≤ t_max); NaN with fewer than two
-    points."""
+    """Least-squares line through x_b(t) for t_min ≤ t (≤ t_max).
+
+    ``WindowError`` (one line: the run's length and the window) when the window holds fewer
+    than two frames with a border, e.g. a run shorter than t_min."""
     t = np.asarray(time, dtype=np.float64)
     xb = np.asarray(border, dtype=np.float64)
     sel = (t >= t_min - 1e-9) & np.isfinite(xb)
     if t_max is not None:
         sel &= t <= t_max + 1e-9
     if sel.sum() < 2:
-        return LineFit(np.nan, np.nan, int(sel.sum()))
+        window = (f"t ≥ {t_min:g} hr" if t_max is None else f"{t_min:g} ≤ t ≤ {t_max:g} hr")
+        if not t.size:
+            raise WindowError("border speed", f"the run has no frames (fit window {window})")
+        t_end = float(np.max(t))
+        if t_end < t_min - 1e-9:
+            raise WindowError("border speed",
+                              f"run of {t_end:g} hr is shorter than the fit window {window}")
+        k = int(sel.sum())
+        raise WindowError("border speed", f"the fit window {window} holds {k} frame"
+                                          f"{'s' * (k != 1)} of this run, a line needs 2")
     slope, intercept = np.polyfit(t[sel], xb[sel], 1)
     return LineFit(float(slope), float(intercept), int(sel.sum()))
 
