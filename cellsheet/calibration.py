@@ -6,7 +6,7 @@ A *trial* gives every ``--param`` a value. It runs K seeds of the scene with tho
 seeds of ``cellsheet ensemble``: run k gets seed k of ``SeedSequence(run.seed)``, so trials are
 paired), under every *condition* the targets name (the scene itself, ``base``, and variants of
 it), for ``--horizon`` hours. Each run's per-run metrics are those of the results table
-(``cellsheet.analysis.comparison.run_metrics``); a target compares the ensemble mean of one of
+(``cellsheet.analysis.metrics.run_metrics``); a target compares the ensemble mean of one of
 them (or a ratio or relative change of two conditions' means) with a value, and the loss is
 
     Σ_targets ((ensemble value − value) / tolerance)²,
@@ -139,7 +139,7 @@ def observables() -> dict:
     profile (index it: ``area_profile[9]``). Taken from ``run_metrics`` itself."""
     from types import SimpleNamespace
 
-    from .analysis.comparison import Windows, run_metrics
+    from .analysis.metrics import Windows, run_metrics
     from .analysis.series import TimeSeries
 
     z = np.zeros(2)
@@ -575,7 +575,7 @@ def _plain(v):
 def run_one(spec: dict) -> dict:
     """Run one seed of one trial under one condition and return its per-run metrics. A
     model error (a numerical instability, a bad value) is returned, not raised."""
-    from .analysis.comparison import REFERENCE_LENGTH, Windows, run_metrics
+    from .analysis.metrics import REFERENCE_LENGTH, Windows, run_metrics
     from .analysis.rundata import MAP_TIMES, PROFILE_TIMES, load_run
     from .runner import prepare_run
     from .scene import apply_overrides, scene_from_dict

@@ -40,8 +40,8 @@ import numpy as np
 
 from .analysis import (PERIPHERAL_AREA, Snapshot, border_speed, ensemble_stats,
                        histogram_stats, on_common_times, time_series, vector_field)
-from .analysis.comparison import (ConditionRuns, comparison_table, kappa, kappa_partner,
-                                  write_table)
+from .analysis.comparison import comparison_table, write_table
+from .analysis.conditions import ConditionRuns, kappa, kappa_partner
 from .analysis.rundata import (MAP_TIMES, PROFILE_TIMES, RunData, load_run,  # noqa: F401
                                select_frames)
 from .analysis.snapshot import run_boundary
@@ -493,7 +493,7 @@ def fig5_profiles(fam: Family, data: dict, out: Path) -> Path:
 # -- the κ = 0 ablation --------------------------------------------------------------------
 def kappa_pairs(families) -> list[tuple[Condition, Condition]]:
     """(κ = 0 condition, nearest full-model condition) for every κ = 0 condition (``kappa``
-    and the distance between scenes: ``cellsheet.analysis.comparison``)."""
+    and the distance between scenes: ``cellsheet.analysis.conditions``)."""
     conds = [c for f in families for c in f.conditions]
     pairs = []
     for c in conds:

@@ -13,12 +13,15 @@ import numpy as np
 import pytest
 
 from cellsheet.analysis import Profiles, bin_centres
-from cellsheet.analysis.comparison import (
-    PAPER, ConditionRuns, Windows, area_ratio, births, boundary_layer_start, bulk_bins,
-    bulk_mean, comparison_table, defect_fraction, director_stats, division_peak,
-    front_is_lowest, kappa_partner, polarity_ratio, profile_drop, profile_peak,
-    reference_condition, sweep_group, value_at, window_mean, window_peak, write_table)
+from cellsheet.analysis.comparison import PAPER, comparison_table, write_table
+from cellsheet.analysis.conditions import (ConditionRuns, kappa_partner, reference_condition,
+                                           sweep_group)
+from cellsheet.analysis.metrics import (
+    Windows, area_ratio, births, boundary_layer_start, bulk_bins, bulk_mean, defect_fraction,
+    director_stats, division_peak, front_is_lowest, polarity_ratio, profile_drop, profile_peak,
+    value_at, window_mean, window_peak)
 from cellsheet.cli import main
+from cellsheet.errors import WindowError
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENE = ROOT / "examples" / "hexanematic.toml"
@@ -64,7 +67,18 @@ def test_speed_windows():
     assert window_peak(t, v, 0, 20) == (4.0, 8.0)
     assert value_at(t, v, 100.0) == 2.5
     assert value_at(t, t * 2, 37.2) == 74.0  # nearest stored time
-    assert math.isnan(window_mean(t, v, 200, 300))
+    # a window the run does not cover is an error naming the run and the window, not a NaN
+    with pytest.raises(WindowError, match=r"^mean: run of 100 hr is shorter than the "
+                                          r"200–300 hr window$"):
+        window_mean(t, v, 200, 300)
+    with pytest.raises(WindowError, match="run of 100 hr ends before t = 150 hr"):
+        value_at(t, v, 150.0)
+    # a peak needs two frames: the initial frame alone is no peak
+    with pytest.raises(WindowError, match="the 0–0.5 hr window holds 1 frame, a peak needs 2"):
+        window_peak(t, v, 0.0, 0.5)
+    assert window_peak(t, v, 0.0, 1.0) == (0.5, 1.0)
+    # a covered window whose values are all NaN is still NaN (e.g. no bulk cell)
+    assert math.isnan(window_mean(t, np.full(t.shape, np.nan), 20, 100))
 
 
 def test_windows_scale_with_short_runs():

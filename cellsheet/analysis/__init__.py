@@ -9,14 +9,21 @@
 - ``ensemble_stats``: ⟨·⟩ over runs with the standard deviation and standard error;
 - ``rundata``: ``load_run`` -> ``RunData``, what the table and the calibrator read from a
   run file;
-- ``comparison``: the paper-against-cellsheet table (``PAPER``, per-run metrics,
-  ``comparison_table``, ``write_table``; docs/results.md).
+- ``metrics``: what the results table measures: the time windows (``Windows``), per-run
+  metrics (``run_metrics``) and the row metrics over conditions (``TableData`` -> ``Measured``);
+- ``criteria``: the rules a row is judged by (``Within``, ``Between``, ``AtLeast``, …), each
+  one object that judges and prints itself;
+- ``conditions``: ``ConditionRuns`` and how the reference, sweeps and κ = 0 partner are found;
+- ``comparison``: the paper-against-cellsheet table, one ``ResultRow`` per result (``ROWS``,
+  ``PAPER`` by key), ``comparison_table``, ``write_table``; docs/results.md.
 
 See docs/analysis.md.
 """
 
-from .comparison import (PAPER, Births, ConditionRuns, DirectorStats, Row, Windows, births,
-                         comparison_table, director_stats, run_births, write_table)
+from .comparison import PAPER, ROWS, ResultRow, Row, comparison_table, write_table
+from .conditions import ConditionRuns
+from .metrics import (Births, DirectorStats, Measured, Windows, births, director_stats,
+                      run_births, run_metrics)
 from .ensemble_stats import EnsembleStats, ensemble_stats, histogram_stats, on_common_times
 from .observables import (PERIPHERAL_AREA, Polarity, defect_charge, hexatic_order,
                           is_peripheral, polarity, polygon_areas, polygon_centroids, ragged)
@@ -33,6 +40,6 @@ __all__ = ["PERIPHERAL_AREA", "NBINS", "BORDER_FIT_START", "Polarity", "Profiles
            "normalised_x", "bin_index", "bin_centres", "binned_count", "binned_mean",
            "profiles", "time_series", "border_speed", "vector_field", "ensemble_stats",
            "on_common_times", "histogram_stats", "load_snapshot", "nearest_frame", "frames_at",
-           "run_boundary", "PAPER", "Births", "ConditionRuns", "DirectorStats", "Row",
-           "Windows", "births", "comparison_table", "director_stats", "run_births",
-           "write_table", "RunData", "load_run"]
+           "run_boundary", "PAPER", "ROWS", "ResultRow", "Births", "ConditionRuns",
+           "DirectorStats", "Measured", "Row", "Windows", "births", "comparison_table",
+           "director_stats", "run_births", "run_metrics", "write_table", "RunData", "load_run"]
