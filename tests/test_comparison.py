@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import math
+import re
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -146,10 +147,11 @@ def _profiles(area, hexatic, defects, inner=None, growth=1.0):
 
 
 def _run(seed, *, speed, border_slope, n_end, bulk_speed, area_scale=1.0, birth_x=62.0,
-         area=AREA, bulk_vx=None, peripheral_speed=4.0, hexatic=None):
-    t = np.arange(0.0, 101.0)
+         area=AREA, bulk_vx=None, peripheral_speed=4.0, hexatic=None, times=None):
+    t = np.arange(0.0, 101.0) if times is None else np.asarray(times, dtype=np.float64)
     v = np.full(t.shape, speed)
-    v[5] = 1.5 * speed  # an early peak at 5 hr
+    if len(t) > 5:
+        v[5] = 1.5 * speed  # an early peak at 5 hr
     series = SimpleNamespace(time=t, mean_speed=v, border=100 + border_slope * t,
                              n_cells=np.linspace(1520, n_end, len(t)),
                              mean_area=np.full(t.shape, 7.1), bulk_speed=np.full(t.shape,
@@ -418,3 +420,226 @@ def test_the_paper_targets_cover_every_row():
     shared = [t for t in sub.targets if t.name in by]
     assert len(shared) >= 25
     assert all(criterion(t) == criterion(by[t.name]) for t in shared)
+
+
+# -- not measured: windows the runs do not cover ---------------------------------------------
+def test_a_window_longer_than_the_run_is_not_measured_and_never_differs(tmp_path):
+    """Runs of 5 hr judged with the 100 hr windows: every row that needs a window the runs do
+    not reach reads n/a and says why; none of them is judged."""
+    short = ConditionRuns("s/c00", "s", _scene(), [
+        _run(s, speed=2.5, border_slope=2.5, n_end=3000, bulk_speed=2,
+             times=np.arange(0.0, 5.5, 0.5)) for s in (1, 2)])
+    by = {r.key: r for r in comparison_table([short], Windows())[0]}
+    expect = {"steady_speed": "20–100 hr", "speed_drift": "20–40 hr", "speed_peak": "0–20 hr",
+              "speed_peak_time": "0–20 hr", "speed_contrast": "20–100 hr",
+              "motility_contrast": "20–100 hr"}
+    for key, window in expect.items():
+        r = by[key]
+        assert r.flag == "n/a" and r.ours == "—", key
+        assert r.detail == f"not measured (run of 5 hr is shorter than the {window} window)", key
+    assert by["border_speed"].flag == "n/a"
+    assert by["border_speed"].detail == ("not measured (run of 5 hr is shorter than the fit "
+                                         "window t ≥ 10 hr)")
+    assert by["border_speed"].condition == "s/c00 (s)"
+    # the rows that need no time window are still judged
+    assert by["mean_area_t0"].flag == "agrees" and by["polarity_ratio"].flag == "agrees"
+    # and the written table says it in the row
+    md, _ = write_table(*comparison_table([short], Windows()), tmp_path / "figs")
+    line = next(ln for ln in md.read_text(encoding="utf-8").splitlines()
+                if ln.startswith("| 10 |"))  # the border speed
+    assert "| —; not measured (run of 5 hr is shorter than the fit window t ≥ 10 hr) |" in line
+    assert line.endswith("| n/a |")
+
+
+def test_too_few_frames_in_a_window_is_not_measured():
+    """Frames at 0 and 100 hr only: the early window holds only the initial frame (before,
+    the table read an early peak 0.00 ± 0.00 that 'differs') and the border fit one frame."""
+    sparse = ConditionRuns("p/c00", "p", _scene(), [
+        _run(s, speed=2.5, border_slope=2.5, n_end=3000, bulk_speed=2, times=[0.0, 100.0])
+        for s in (1, 2)])
+    by = {r.key: r for r in comparison_table([sparse])[0]}
+    assert by["speed_peak"].flag == "n/a" and by["speed_peak_time"].flag == "n/a"
+    assert by["speed_peak"].detail == ("not measured (the 0–20 hr window holds 1 frame, a "
+                                       "peak needs 2)")
+    assert by["border_speed"].detail == ("not measured (the fit window t ≥ 10 hr holds 1 "
+                                         "frame of this run, a line needs 2)")
+    assert by["speed_drift"].detail == ("not measured (the 20–40 hr window holds 0 frames, "
+                                        "a mean needs 1)")
+    # one frame in 20–100 hr is a mean: measured and judged
+    assert by["steady_speed"].mean == pytest.approx(2.5) and by["steady_speed"].flag == "agrees"
+    # run_metrics (what the calibration reads) holds NaN for what was not measured
+    from cellsheet.analysis.metrics import measure_run, run_metrics
+
+    m, gaps = measure_run(sparse.runs[0], Windows())
+    assert set(gaps) == {"speed_drift", "speed_peak", "speed_peak_time", "speed_peak_excess",
+                         "border_speed"}
+    assert all(math.isnan(m[k]) for k in gaps)
+    assert math.isnan(run_metrics(sparse.runs[0], Windows())["speed_peak"])
+
+
+def test_profiles_before_the_profile_window_are_not_measured():
+    """Profiles only at 10 hr, before the t ≥ 20 hr window: the profile rows say so."""
+    r = _run(1, speed=2.5, border_slope=2.5, n_end=3000, bulk_speed=2)
+    r.profiles = {10.0: r.profiles[20.0]}
+    by = {x.key: x for x in comparison_table([ConditionRuns("q/c00", "q", _scene(), [r])])[0]}
+    for key in ("area_ratio", "boundary_layer", "hexatic_peak", "hexatic_drop", "defects_bulk",
+                "defects_front_inner", "division_peak"):
+        assert by[key].flag == "n/a", key
+        assert by[key].detail == ("not measured (no profile time in the t ≥ 20 hr window; the "
+                                  "profiles are at t = 10 hr)"), key
+    assert by["defect_growth"].detail.startswith("not measured")
+    assert by["steady_speed"].flag == "agrees"
+
+
+# -- every row's printed rule is its judgement --------------------------------------------------
+_NUM = r"−?\d+(?:\.\d+)?"
+
+
+def _x(text: str) -> float:
+    return float(text.replace("−", "-"))
+
+
+def _clauses(rule: str) -> list[tuple[str, str]]:
+    """(subject, clause) of each part of a printed rule; a part without a subject takes the
+    one before it ("X in neither … and within ±0.2 of Y")."""
+    out, subject = [], None
+    starts = ("within", "in ", "≥", "≤", "inside", "|change|", "the front bin")
+    for part in rule.split(" and "):
+        m = re.match(r"^(.*?) ?(within ±|in \[|in \(|in neither|≥|≤|strictly decreasing)",
+                     part)
+        head = m.group(1) if m else ""
+        if part.startswith(starts) or not head:
+            out.append((subject if part.startswith("within ±") and subject and not
+                        re.match(r"^within ±" + _NUM + r"( %)? of " + _NUM, part)
+                        else None, part))
+        else:
+            subject = head
+            out.append((head, part[len(head) + 1:]))
+    return out
+
+
+def _probes(subject: str | None, clause: str, windows):
+    """(a setter, values the printed clause accepts, values it refuses) for one clause, read
+    from the text alone; a setter puts a value where the clause's subject lives."""
+    eps = 1e-6
+    absolute = False
+    if subject and subject.startswith("|") and subject.endswith("|"):
+        subject, absolute = subject[1:-1], True
+
+    def put(v):
+        return ("mean", v) if subject is None else ("judged", subject, v)
+
+    if m := re.fullmatch(rf"within ±({_NUM})( %)? of ({_NUM})(?: \(({_NUM})–({_NUM})\))?",
+                         clause):
+        t = _x(m.group(3))
+        tol = _x(m.group(1)) / 100 * abs(t) if m.group(2) else _x(m.group(1))
+        if m.group(4):  # the printed range is the tolerance
+            assert (_x(m.group(4)), _x(m.group(5))) == pytest.approx((t - tol, t + tol))
+        return put, [t, t - tol + eps, t + tol - eps], [t - tol - eps, t + tol + eps]
+    if m := re.fullmatch(r"within ±(" + _NUM + r") of (.+)", clause):  # near another value
+        tol, other = _x(m.group(1)), m.group(2)
+
+        def put_near(offset):  # the other value, this far from wherever the subject is
+            return ("offset", other, subject, offset)
+
+        return put_near, [0.0, tol - eps, -tol + eps], [tol + eps, -tol - eps]
+    if m := re.fullmatch(rf"in ([\[(])({_NUM}), ({_NUM})([\])])(?: \(.*\))?", clause):
+        lo, hi = _x(m.group(2)), _x(m.group(3))
+        inside = [(lo + hi) / 2, lo + eps, hi - eps]
+        outside = [lo - eps, hi + eps]
+        (outside if m.group(1) == "(" else inside).append(lo)
+        (outside if m.group(4) == ")" else inside).append(hi)
+        return put, inside, outside
+    if m := re.fullmatch(rf"(≥|≤) ({_NUM})( %)?(°)?", clause):
+        b = _x(m.group(2)) / (100 if m.group(3) else 1)
+        more = [b, b + eps, b + 1]
+        less = [b - eps, b - 1]
+        ok, bad = (more, less) if m.group(1) == "≥" else (less + [b], [b + eps, b + 1])
+        if absolute:  # |v| ≤ b: the same on the negative side
+            ok, bad = ok + [-v for v in ok if v >= 0], bad + [-v for v in bad]
+        return put, ok, bad
+    if m := re.fullmatch(rf"\|change\| ≤ ({_NUM}) %", clause):
+        b = _x(m.group(1)) / 100
+        return put, [0.0, b - eps, -b + eps, b], [b + eps, -b - eps]
+    if m := re.fullmatch(rf"inside \(({_NUM}), ({_NUM})\) hr, not at its end", clause):
+        scale = windows.length / 100.0  # the rule is stated for 100 hr runs
+        lo, hi = _x(m.group(1)) * scale, _x(m.group(2)) * scale
+        return put, [lo + eps, (lo + hi) / 2, hi - eps], [lo, hi, hi + eps, lo - eps]
+    if m := re.fullmatch(r"strictly decreasing in .+", clause):
+        return put, [[3.0, 2.0, 1.0], [3.0, 1.0]], [[3.0, 3.0, 1.0], [1.0, 2.0, 3.0]]
+    if clause == "the front bin is the lowest of bins 1–9":
+        good = np.linspace(0.9, 0.4, 10)
+        dip = good.copy()
+        dip[5] = 0.1
+
+        def put_profile(p):
+            return ("judged", "profile", p)
+
+        low_rear = good.copy()
+        low_rear[0] = 0.0  # the rear bin does not count
+        return put_profile, [good, low_rear], [dip]
+    if clause == "in neither the first nor the last bin":
+        c = bin_centres()
+        return put, [c[1], c[-2], c[0] + eps], [c[0], c[-1]]
+    raise AssertionError(f"a rule the test cannot read: {clause!r}")
+
+
+def _measured(setters, windows):
+    from cellsheet.analysis.metrics import Measured
+
+    mean, judged, offsets = 1.0, {}, []
+    for item in setters:
+        if item[0] == "mean":
+            mean = item[1]
+        elif item[0] == "offset":
+            offsets.append(item[1:])
+        else:
+            judged[item[1]] = item[2]
+    for other, subject, offset in offsets:  # once every subject has its value
+        judged[other] = judged[subject] + offset
+    return Measured(mean=mean, judged=judged, windows=windows)
+
+
+@pytest.mark.parametrize("windows", [Windows(), Windows(0.6)], ids=["100hr", "0.6hr"])
+@pytest.mark.parametrize("key", list(PAPER))
+def test_each_rows_printed_rule_and_its_judgement_agree(key, windows):
+    """Read each row's printed criterion as text, and put values just inside and just outside
+    what the text says (1e-6 from each edge) into the row's criterion: it agrees exactly where
+    the printed rule says it should."""
+    crit = PAPER[key].criterion
+    parts = [_probes(subj, clause, windows) for subj, clause in _clauses(str(crit))]
+    assert parts, key
+    # a value every part accepts, then each part's probes with the others held there
+    base = [put(ok[0]) for put, ok, _ in parts]
+    assert crit(_measured(base, windows)) is True, (key, str(crit))
+    for k, (put, ok, bad) in enumerate(parts):
+        others = base[:k] + base[k + 1:]
+        for v in ok:
+            assert crit(_measured(others + [put(v)], windows)) is True, (key, str(crit), v)
+        for v in bad:
+            assert crit(_measured(others + [put(v)], windows)) is False, (key, str(crit), v)
+
+
+@pytest.mark.parametrize("key", list(PAPER))
+def test_a_criterion_without_its_value_is_not_judged(key):
+    """NaN (or a missing judged value) is n/a, never 'differs'."""
+    from cellsheet.analysis.metrics import Measured
+
+    assert PAPER[key].criterion(Measured(mean=math.nan, windows=Windows())) is None
+
+
+def test_every_row_is_data():
+    """Each row names its paper value, source, a criterion object and a metric; the text in
+    the table is the criterion's own."""
+    from cellsheet.analysis.comparison import ROWS
+    from cellsheet.analysis.criteria import Criterion
+
+    assert [r.key for r in ROWS] == list(PAPER) and len(ROWS) == 33
+    for r in ROWS:
+        assert isinstance(r.criterion, Criterion) and callable(r.metric)
+        assert r.paper and r.source and r.quantity
+    # the rule text in a produced row is str(criterion)
+    fast = ConditionRuns("x/c00", "x", _scene(), [
+        _run(s, speed=2.5, border_slope=2.5, n_end=3000, bulk_speed=2) for s in (1, 2)])
+    for row in comparison_table([fast])[0]:
+        assert row.criterion == str(PAPER[row.key].criterion)
