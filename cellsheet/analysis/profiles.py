@@ -76,9 +76,6 @@ class Profiles:
     inner_p_minus: np.ndarray = None
     motility: np.ndarray = None  # mean |m| per bin
 
-    def as_dict(self) -> dict:
-        return attrs.asdict(self)
-
 
 def profiles(snapshot, nbins: int = NBINS) -> Profiles:
     """A(x), |γ6(x)|, N±(x), P(s±)(x) and the speed profile of a ``Snapshot``."""

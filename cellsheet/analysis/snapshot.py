@@ -81,10 +81,6 @@ class Snapshot:
         return len(self.position)
 
     @property
-    def boundary(self) -> Boundary:
-        return self.geometry.boundary
-
-    @property
     def height(self) -> float:
         return self.geometry.boundary.height
 
