@@ -544,8 +544,8 @@ def _steps(scene, horizon: float | None) -> int:
 
 def run_overrides(plan: Plan, values: dict, condition: str, k: int) -> list[str]:
     """Every override of run k of a trial under a condition, on top of ``plan.scene_text``:
-    the trial's values, the condition's ``set``, the run length, seed k; no checkpoints (a
-    trial is re-run whole)."""
+    the trial's values, the condition's ``set``, the run length, seed k; no checkpoints on
+    schedule (only the one at the run's end: an interrupted trial is re-run whole)."""
     from .scene import apply_overrides, scene_from_dict
 
     ov = [p.override(values[p.key]) for p in plan.params]
