@@ -12,7 +12,8 @@ Conventions shared by every metric (docs/results.md repeats them):
   A shorter run (a test) scales every window by T/100 hr, T = its last frame time
   (``Windows.for_length``). A window the run does not cover (the run is shorter, or the
   window holds too few frames: a mean needs one, a peak and a line two) is not measured: the
-  helpers raise ``WindowError`` and ``measure_run`` records the reason for the keys it spoils.
+  window functions raise ``WindowError`` and ``measure_run`` records the reason for the keys
+  it spoils.
 - **Ensemble value** = the mean over runs of the per-run value; the spread is the standard
   deviation between runs (ddof = 1) with n the number of runs. Metrics that compare two
   conditions (R_d, β, κ) are computed per pair of runs with the same seed (the ensembles
