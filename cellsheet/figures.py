@@ -40,12 +40,12 @@ import numpy as np
 
 from .analysis import (PERIPHERAL_AREA, Snapshot, border_speed, ensemble_stats,
                        histogram_stats, on_common_times, time_series, vector_field)
-from .analysis.comparison import (ConditionRuns, comparison_table, kappa, kappa_partner,
-                                  write_table)
+from .analysis.comparison import comparison_table, write_table
+from .analysis.conditions import ConditionRuns, kappa, kappa_partner
 from .analysis.rundata import (MAP_TIMES, PROFILE_TIMES, RunData, load_run,  # noqa: F401
                                select_frames)
 from .analysis.snapshot import run_boundary
-from .errors import OutputError
+from .errors import OutputError, WindowError
 from .io import open_run
 
 DPI = 110
@@ -324,8 +324,13 @@ def fig3_series(fam: Family, data: dict, out: Path) -> Path:
             st = ensemble_stats(a)
             label = c.label
             if field == "border":
-                fits = [border_speed(rd.series.time, rd.series.border) for rd in runs]
-                slopes = [f.slope for f in fits if np.isfinite(f.slope)]
+                slopes = []
+                for rd in runs:
+                    try:
+                        slopes.append(border_speed(rd.series.time, rd.series.border).slope)
+                    except WindowError:  # a run shorter than the fit window: no speed
+                        continue
+                slopes = [v for v in slopes if np.isfinite(v)]
                 if slopes:
                     s = ensemble_stats([[v] for v in slopes])
                     err = f" ± {s.sem[0]:.2f}" if len(slopes) > 1 else ""
@@ -488,7 +493,7 @@ def fig5_profiles(fam: Family, data: dict, out: Path) -> Path:
 # -- the κ = 0 ablation --------------------------------------------------------------------
 def kappa_pairs(families) -> list[tuple[Condition, Condition]]:
     """(κ = 0 condition, nearest full-model condition) for every κ = 0 condition (``kappa``
-    and the distance between scenes: ``cellsheet.analysis.comparison``)."""
+    and the distance between scenes: ``cellsheet.analysis.conditions``)."""
     conds = [c for f in families for c in f.conditions]
     pairs = []
     for c in conds:
