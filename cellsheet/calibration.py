@@ -491,9 +491,10 @@ def plan_calibration(scene, targets, params, *, runs: int, out, horizon: float |
     """Check everything (scene, targets, parameter ranges) and fix the study's settings;
     nothing is run. ``params``: ``"KEY=LO:HI[:log]"`` strings or ``Param``."""
     from .ensemble import run_seeds
-    from .scene import dotted_items, load_scene, parse_override, scene_to_dict, scene_to_toml
+    from .scene import (dotted_items, load_scene, parse_override, scene_file, scene_to_dict,
+                        scene_to_toml)
 
-    scene_path = Path(scene).resolve()
+    scene_path = scene_file(scene).resolve()  # cellsheet:NAME: a packaged scene
     if runs < 1:
         raise CalibrationError("--runs must be >= 1")
     if in_flight < 1:

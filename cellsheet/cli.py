@@ -1,5 +1,5 @@
 """Command line: ``cellsheet run``, ``cellsheet plugins``, ``cellsheet ensemble``, ``cellsheet figures``,
-``cellsheet accuracy``, ``cellsheet calibrate``, ``cellsheet score``.
+``cellsheet accuracy``, ``cellsheet calibrate``, ``cellsheet score``, ``cellsheet scenes``.
 
 Every error a user can cause ends in one line on stderr and a non-zero exit; set
 CELLSHEET_DEBUG=1 to see a traceback instead.
@@ -133,7 +133,18 @@ def _parser() -> argparse.ArgumentParser:
     sco.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="override a scene value for every run")
     sco.add_argument("--workers", type=int, help="worker processes (default: one per core)")
+
+    _scenes_parser(sub)
     return p
+
+
+def _scenes_parser(sub) -> None:
+    """``cellsheet scenes`` (list the packaged scenes) and ``cellsheet scenes show NAME``."""
+    scn = sub.add_parser("scenes", help="list the scenes packaged with cellsheet "
+                                        "(extends = \"cellsheet:NAME\"), or print one")
+    scn_sub = scn.add_subparsers(dest="scenes_command", metavar="show")
+    show = scn_sub.add_parser("show", help="print a packaged scene, to copy and edit")
+    show.add_argument("name", help="its name, e.g. hexanematic or ablations/kappa0")
 
 
 def main(argv=None) -> int:
@@ -177,6 +188,8 @@ def _main(argv=None) -> int:
             return _run(args)
         if args.command == "plugins":
             return _plugins()
+        if args.command == "scenes":
+            return _scenes(args)
         if args.command == "check":
             return _check(args)
         if args.command == "ensemble":
@@ -414,6 +427,23 @@ def _check(args) -> int:
     from .stability import check_scene
 
     print(check_scene(load_scene(args.scene, args.set)))
+    return 0
+
+
+def _scenes(args) -> int:
+    """``cellsheet scenes``: each packaged scene's name and first comment line;
+    ``cellsheet scenes show NAME``: the file itself."""
+    from .scene.packaged import PREFIX, packaged_names, packaged_path, summary
+
+    if args.scenes_command == "show":
+        sys.stdout.write(packaged_path(args.name).read_text(encoding="utf-8"))
+        return 0
+    names = packaged_names()
+    width = max(len(PREFIX + n) for n in names)
+    print(f"scenes packaged with cellsheet (extends = \"{PREFIX}NAME\"; cellsheet scenes show "
+          "NAME prints one):")
+    for name in names:
+        print(f"  {PREFIX + name:<{width}}  {summary(name)}")
     return 0
 
 

@@ -112,9 +112,9 @@ def _fmt(v) -> str:
 
 def plan_ensemble(scene, out, *, runs: int = 10, sweeps=(), overrides=(), steps=None) -> Plan:
     """Validate the scene under every condition and list the runs (nothing is run)."""
-    from .scene import load_scene, parse_override
+    from .scene import load_scene, parse_override, scene_file
 
-    scene_path = Path(scene).resolve()
+    scene_path = scene_file(scene).resolve()  # cellsheet:NAME: a packaged scene
     if runs < 1:
         raise SceneError("--runs must be >= 1")
     if runs > MAX_RUNS:  # before a seed is spawned: a billion would exhaust the memory

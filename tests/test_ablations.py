@@ -14,6 +14,7 @@ from cellsheet.scene import dotted_items, scene_to_dict
 ROOT = Path(__file__).resolve().parents[1]
 REFERENCE = ROOT / "examples" / "hexanematic.toml"
 ABLATIONS = ROOT / "examples" / "ablations"
+PACKAGED = ROOT / "cellsheet" / "scenes" / "ablations"  # the canonical files the examples extend
 SMALL = ["initial.columns=8", "initial.rows=8"]
 EASY_DIVISION = ["rules.area_gate.R_d=1.0", "rules.division_timer.initial_max=0.1",
                  "rules.shape_gate.R0=0.5"]
@@ -65,11 +66,14 @@ def test_ablation_differs_from_the_reference_exactly_as_intended(name):
 
 @pytest.mark.parametrize("name", list(EXPECTED))
 def test_ablation_file_has_a_header_and_extends_the_reference(name):
-    text = (ABLATIONS / f"{name}.toml").read_text(encoding="utf-8")
+    text = (PACKAGED / f"{name}.toml").read_text(encoding="utf-8")
     lines = text.splitlines()
     assert lines[0].startswith("# Ablation:"), lines[0]
     assert any("Tests" in line for line in lines if line.startswith("#"))
-    assert 'extends = "../hexanematic.toml"' in text
+    assert 'extends = "cellsheet:hexanematic"' in text
+    example = (ABLATIONS / f"{name}.toml").read_text(encoding="utf-8")
+    assert example.splitlines()[0] == lines[0]  # the example's header is the packaged one's
+    assert f'extends = "cellsheet:ablations/{name}"' in example
 
 
 @pytest.mark.parametrize("name", list(EXPECTED))
@@ -79,8 +83,8 @@ def test_ablation_runs(name):
 
 
 def test_ablation_headers_name_the_papers_figures():
-    assert "SI Fig. 5" in (ABLATIONS / "kappa0.toml").read_text(encoding="utf-8")
-    assert "Fig. 3F-H" in (ABLATIONS / "beta0.toml").read_text(encoding="utf-8")
+    assert "SI Fig. 5" in (PACKAGED / "kappa0.toml").read_text(encoding="utf-8")
+    assert "Fig. 3F-H" in (PACKAGED / "beta0.toml").read_text(encoding="utf-8")
 
 
 # -- kappa = 0: velocities no longer depend on motility --------------------------------------

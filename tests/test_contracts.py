@@ -31,7 +31,7 @@ def test_a_misspelled_hook_is_rejected():
 
 
 def test_scene_rule_order_does_not_change_the_numbers(tmp_path):
-    text = SCENE.read_text()
+    text = cellsheet.scene.packaged_path("hexanematic").read_text(encoding="utf-8")
     start = text.index("\n[rules.") + 1  # the first rule block, whichever rule it is
     head, rules = text[:start], text[start:]
     blocks = rules.split("\n[rules.")

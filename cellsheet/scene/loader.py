@@ -17,6 +17,7 @@ from typing import Any, Iterable
 import attrs
 
 from ..errors import SceneError
+from .packaged import is_packaged, packaged_path, scene_file
 from .params import as_table, build, suggest
 from .schema import (BoundaryConfig, DomainConfig, InitialConfig, OutputConfig, RuleConfig,
                      RunConfig, Scene)
@@ -146,11 +147,18 @@ def _read_toml(path: Path, locator: _Locator, seen: tuple = ()) -> dict:
     here = locator.where("extends", only=str(path))
     line = here[1] if here else None
     if not isinstance(base, str):
-        raise SceneError("expected a path string", key="extends", source=str(path), line=line)
+        raise SceneError("expected a path string (or cellsheet:NAME, a packaged scene)",
+                         key="extends", source=str(path), line=line)
     if not base.strip():
         raise SceneError("is empty: name the parent scene file, or remove the line",
                          key="extends", source=str(path), line=line)
-    target = path.parent / base
+    if is_packaged(base):  # cellsheet:NAME, a scene shipped in the package
+        try:
+            target = packaged_path(base)
+        except SceneError as exc:
+            raise SceneError(str(exc), key="extends", source=str(path), line=line) from None
+    else:
+        target = path.parent / base
     seen = seen + (path.resolve(),)
     if target.resolve() in seen:
         raise SceneError(f"'extends' makes a cycle through {target}", key="extends",
@@ -215,8 +223,9 @@ def apply_overrides(data: dict, overrides: Iterable[str], locator: _Locator | No
 
 def load_scene(path: str | Path, overrides: Iterable[str] = (), registry: dict | None = None
                ) -> Scene:
-    """Load, merge, override and validate a scene file."""
-    path = Path(path)
+    """Load, merge, override and validate a scene file (``cellsheet:NAME``: a packaged
+    scene)."""
+    path = scene_file(path)
     locator = _Locator()
     data = _read_toml(path, locator)
     apply_overrides(data, overrides, locator)
