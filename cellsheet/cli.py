@@ -1,5 +1,4 @@
-"""Command line: ``cellsheet run``, ``cellsheet plugins``, ``cellsheet ensemble``, ``cellsheet figures``,
-``cellsheet accuracy``, ``cellsheet calibrate``, ``cellsheet score``, ``cellsheet scenes``.
+"""Command line: ``cellsheet COMMAND``; ``cellsheet --help`` lists every command with an example.
 
 Every error a user can cause ends in one line on stderr and a non-zero exit; set
 CELLSHEET_DEBUG=1 to see a traceback instead.
@@ -16,9 +15,35 @@ from pathlib import Path
 from .errors import CellsheetError
 
 
+DESCRIPTION = ("Stochastic particle-Voronoi simulations of a growing, migrating confluent\n"
+               "cell sheet. Units: µm and hours.")
+
+# One example per command, shown by ``cellsheet --help`` and ``cellsheet COMMAND --help``. A
+# command added without one is still listed (its help line); give it one here.
+EXAMPLES = {
+    "run": "cellsheet run examples/hexanematic.toml -o out/run.h5 --steps 2000",
+    "plugins": "cellsheet plugins",
+    "check": "cellsheet check examples/hexanematic.toml --set run.dt=0.005",
+    "ensemble": "cellsheet ensemble examples/hexanematic.toml --runs 10 "
+                "--sweep rules.area_gate.R_d=4.8,5.2,5.6 -o out/ensembles/R_d",
+    "figures": "cellsheet figures out/ensembles/R_d -o out/figures",
+    "accuracy": "cellsheet accuracy examples/hexanematic.toml -o out/accuracy",
+    "calibrate": "cellsheet calibrate examples/hexanematic.toml --targets "
+                 "examples/targets/demo.toml --param rules.pair_potential.U0=100:400 "
+                 "--trials 40 --runs 4 --horizon 20 -o out/cal",
+    "score": "cellsheet score examples/hexanematic.toml --targets "
+             "examples/targets/calibration.toml --runs 3 --horizon 50",
+    "scenes": "cellsheet scenes show ablations/kappa0 > my_scene.toml",
+}
+
+
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="cellsheet", description=__doc__.splitlines()[0])
-    sub = p.add_subparsers(dest="command", required=True)
+    from . import __version__
+
+    p = argparse.ArgumentParser(prog="cellsheet", description=DESCRIPTION,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--version", action="version", version=f"cellsheet {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     run = sub.add_parser("run", help="run a scene")
     run.add_argument("scene", nargs="?", help="scene TOML file (not with --resume)")
@@ -135,6 +160,7 @@ def _parser() -> argparse.ArgumentParser:
     sco.add_argument("--workers", type=int, help="worker processes (default: one per core)")
 
     _scenes_parser(sub)
+    _examples_epilog(p, sub)
     return p
 
 
@@ -145,6 +171,34 @@ def _scenes_parser(sub) -> None:
     scn_sub = scn.add_subparsers(dest="scenes_command", metavar="show")
     show = scn_sub.add_parser("show", help="print a packaged scene, to copy and edit")
     show.add_argument("name", help="its name, e.g. hexanematic or ablations/kappa0")
+
+
+def _examples_epilog(p: argparse.ArgumentParser, sub) -> None:
+    """The main help's epilog: one example for every command of ``sub``, in the order the
+    commands were added (a command added later appears by itself; without an entry in
+    EXAMPLES it shows as ``cellsheet NAME --help``); each command's own help gets its
+    example too."""
+    lines = ["examples, one per command:"]
+    for action in sub._choices_actions:  # one per command
+        name = action.dest
+        example = EXAMPLES.get(name)
+        lines.append(_shell_lines(example or f"cellsheet {name} --help", "  "))
+        if example:
+            parser = sub.choices[name]
+            parser.formatter_class = argparse.RawDescriptionHelpFormatter
+            parser.epilog = "example:\n" + _shell_lines(example, "  ")
+    lines += ["", "cellsheet COMMAND --help shows a command's options. An error is one line on",
+              "stderr and a non-zero exit code; CELLSHEET_DEBUG=1 shows a traceback instead."]
+    p.epilog = "\n".join(lines)
+
+
+def _shell_lines(command: str, indent: str, width: int = 88) -> str:
+    """A command line wrapped at spaces with shell continuations (``\\``)."""
+    import textwrap
+
+    parts = textwrap.wrap(command, width - len(indent) - 6, break_long_words=False,
+                          break_on_hyphens=False)
+    return " \\\n".join(indent + ("    " if i else "") + s for i, s in enumerate(parts))
 
 
 def main(argv=None) -> int:
@@ -447,6 +501,22 @@ def _scenes(args) -> int:
     return 0
 
 
+def _paragraphs(doc: str | None, indent: str, width: int = 92) -> list[str]:
+    """A docstring as whole paragraphs, each wrapped at ``width`` (RST double backticks
+    dropped)."""
+    import inspect
+    import textwrap
+
+    text = inspect.cleandoc(doc or "").replace("``", "")
+    out = []
+    for para in text.split("\n\n"):
+        para = " ".join(para.split())
+        if para:
+            out += textwrap.wrap(para, width, initial_indent=indent, subsequent_indent=indent,
+                                 break_long_words=False, break_on_hyphens=False)
+    return out
+
+
 def _plugins() -> int:
     from .hooks import hookspecs
     from .hooks.manager import ENTRY_POINT_GROUP, available_rules
@@ -455,9 +525,10 @@ def _plugins() -> int:
     print("hooks (in the order of a step):")
     for hook in [h for h in vars(hookspecs) if h.startswith("cellsheet_")]:
         fn = getattr(hookspecs, hook)
-        first = (fn.__doc__ or "").strip().splitlines()[0]
         kind = " [firstresult]" if fn.cellsheet_spec.get("firstresult") else ""
-        print(f"  {hook}{kind}: {first}")
+        print(f"  {hook}{kind}")
+        for line in _paragraphs(fn.__doc__, "      "):
+            print(line)
     print(f"\nrules (entry-point group '{ENTRY_POINT_GROUP}'):")
     listed = []  # a name several distributions publish: each of them, and how to choose
     for name, cls in sorted(available_rules().items()):
@@ -467,10 +538,9 @@ def _plugins() -> int:
             else [(name, cls, "")]
     for name, cls, choice in listed:
         hooks = sorted(a for a in dir(cls) if a.startswith("cellsheet_"))
-        doc = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
         print(f"{name}  ({cls.__module__}.{cls.__name__}{choice})")
-        if doc:
-            print(f"    {doc}")
+        for line in _paragraphs(cls.__doc__, "    "):
+            print(line)
         print(f"    hooks: {', '.join(hooks)}")
         if getattr(cls, "needs", None):
             print(f"    needs: {', '.join(sorted(cls.needs))}")
