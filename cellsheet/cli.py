@@ -321,6 +321,9 @@ def _run(args) -> int:
             print(f"cellsheet: warning: {warning}", file=sys.stderr)
     sim = run.sim
     sim.profiling = args.profile
+    start = getattr(sim, "initial_run", None)  # initial.kind = "run": say what was restored
+    if start is not None and not args.quiet and args.resume is None:
+        print(f"cellsheet: starting from {start.note}", file=sys.stderr)
 
     def request_stop(signum, frame):
         sim.stop_requested = signal.Signals(signum).name

@@ -1,9 +1,11 @@
-"""Initial configurations: a jittered hexagonal sheet against the wall, or positions from a file."""
+"""Initial configurations: a jittered hexagonal sheet against the wall, positions from a file,
+or a frame of an earlier run (``initial.kind = "run"``, see ``read_run_start``)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
+import attrs
 import numpy as np
 
 from . import limits
@@ -45,6 +47,9 @@ def initial_positions(scene, rng: np.random.Generator) -> tuple[np.ndarray, floa
                 f"domain.height = {dom.height:g} does not fit the hexagonal sheet, whose "
                 f"{ini.rows} rows make the strip {height:g} µm high; leave domain.height at "
                 f"0 or change initial.rows", key="domain.height")
+    elif ini.kind == "run":
+        start = read_run_start(scene)
+        pts, height = start.columns["position"], start.height
     else:
         if not ini.file:
             raise InitialConditionError("kind = 'file' needs initial.file", key="initial.file")
@@ -60,12 +65,13 @@ def initial_positions(scene, rng: np.random.Generator) -> tuple[np.ndarray, floa
     if bad.any():
         raise InitialConditionError(f"initial position {int(np.flatnonzero(bad)[0])} is not "
                                     "finite", key="initial")
-    behind = pts[:, 0] < dom.x_min
+    # a run's cells may sit a little behind its soft wall; positions given by hand may not
+    behind = pts[:, 0] < dom.x_min if ini.kind != "run" else np.zeros(len(pts), bool)
     if behind.any():
         k = int(np.flatnonzero(behind)[0])
         raise InitialConditionError(f"initial position {k} has x = {pts[k, 0]:g} behind the "
                                     f"wall at x_min = {dom.x_min:g}", key="initial")
-    if ini.kind == "file":
+    if ini.kind in ("file", "run"):
         out = (pts[:, 1] < 0) | (pts[:, 1] >= height)
         if out.any():
             k = int(np.flatnonzero(out)[0])
@@ -73,6 +79,171 @@ def initial_positions(scene, rng: np.random.Generator) -> tuple[np.ndarray, floa
                                         f"[0, {height:g})", key="initial")
         limits.check(scene.boundary, ini, limits.positions_extent(pts, height), fail)
     return pts, float(height)
+
+
+# -- a frame of an earlier run: initial.kind = "run" -------------------------------------------
+# What a frame of an output file stores of each cell (docs/output.md); area is recomputed.
+FRAME_COLUMNS = ("id", "parent", "position", "velocity", "motility", "area")
+# Tissue columns that hold a time on the simulation clock, beside those a rule lists in its
+# ``time_columns``: shifted by the frame's time, since the new run's clock starts at 0.
+TIME_COLUMNS = ("birth_time",)
+
+
+@attrs.frozen
+class RunStart:
+    """What a frame of an earlier run gives a new simulation (``read_run_start``)."""
+
+    path: Path
+    frame: int  # index of the frame in the file (0 = its first), never negative
+    step: int  # the old run's step of that frame
+    time: float  # the old run's time of that frame, hr; the new clock starts at 0 there
+    height: float  # strip height of the old run, µm
+    columns: dict  # tissue column -> array, one row per cell of the frame, in its order
+    next_id: int  # the id the next new cell gets
+    checkpoint: bool  # columns and next_id come from a checkpoint of the frame's step
+    note: str  # what is restored from where, one line for a log
+
+
+def read_run_start(scene) -> RunStart:
+    """The state of cell sheet stored in frame ``initial.frame`` (default: the last) of the
+    cellsheet output file ``initial.file``.
+
+    Always restored, from the frame: every cell's id, parent, position, velocity, motility
+    (and its stored area), and the strip height. From a checkpoint of the file whose step is
+    the frame's (the end of a finished run always is one; so are the steps that are multiples
+    of ``output.checkpoint_every`` among the last two checkpoints): every other tissue column
+    too (birth times, the OU noise ``eta``, the division timers ``t_div``, any rule's column)
+    and the next free id, exactly. Without such a checkpoint: a cell's birth time is the time
+    of the first frame that holds it (the initial cells of that run: 0), the next id is one
+    more than the largest id of any frame up to this one, and the other columns start as the
+    new scene's rules set them up (``cellsheet_setup``: ``eta`` drawn afresh, ``t_div`` drawn
+    on [0, initial_max]). The random stream is never taken over: the new run draws from its
+    own seed. Times are returned on the old clock (``restore_initial_state`` shifts them)."""
+    import h5py
+
+    from .errors import OutputError
+    from .io.checkpoint import SLOTS, _read_slot
+    from .io.hdf5 import RunFile
+    from .io.integrity import live_writer
+
+    ini, dom = scene.initial, scene.domain
+
+    def _run_error(message: str, key: str = "initial.file") -> InitialConditionError:
+        return InitialConditionError(message, key=key, source=scene.source or None)
+
+    if not ini.file:
+        raise _run_error("kind = 'run' needs initial.file, a cellsheet output file (.h5)")
+    path = Path(ini.file)
+    if not path.is_absolute():
+        path = Path(scene.base_dir) / path
+    if not path.exists():
+        raise _run_error(f"run file not found: {path}")
+    if not path.is_file():
+        raise _run_error(f"{path} is not a regular file")
+    if not h5py.is_hdf5(path):
+        raise _run_error(f"{path} is not an HDF5 file; give a cellsheet output file")
+    pid = live_writer(path)
+    if pid is not None:  # its last frame may change between two reads
+        raise _run_error(f"{path} is still being written (pid {pid}); start from it once that "
+                         "run has ended")
+    try:
+        run = RunFile(path)
+    except OutputError as exc:
+        raise _run_error(str(exc)) from None
+    try:
+        h5 = run.h5
+        try:
+            height = float(h5.attrs["height"])
+        except (KeyError, TypeError, ValueError):
+            raise _run_error(f"{path} stores no strip height; not a cellsheet output "
+                             "file") from None
+        n = len(run)
+        k = -1 if ini.frame is None else int(ini.frame)
+        if n == 0:
+            raise _run_error(f"{path} holds no frame")
+        if not -n <= k < n:
+            raise _run_error(f"frame {k} is out of range: {path.name} holds {n} frame"
+                             f"{'s' * (n != 1)} (0 to {n - 1}, or -{n} to -1 from the end)",
+                             key="initial.frame")
+        k %= n
+        try:
+            frame = run.frame(k)
+            every_id = h5["cells/id"][:int(h5["frames/offset"][k]) + int(h5["frames/count"][k])]
+            offsets, times = h5["frames/offset"][:k + 1], run.times[:k + 1]
+        except (KeyError, OSError, ValueError) as exc:
+            raise _run_error(f"cannot read frame {k} of {path}: {exc}") from None
+        columns = {name: np.array(getattr(frame, name)) for name in FRAME_COLUMNS}
+        if dom.height and abs(dom.height - height) > 1e-9 * height:
+            raise InitialConditionError(
+                f"domain.height = {dom.height:g} differs from the strip of {path.name}, "
+                f"{height:g} µm high; leave domain.height at 0", key="domain.height",
+                source=scene.source or None)
+        state = None
+        if "checkpoint" in h5:
+            for slot in SLOTS:
+                try:
+                    got = _read_slot(h5["checkpoint"], slot)
+                except (KeyError, OSError, ValueError):
+                    got = None
+                if got is not None and int(got["step"]) == frame.step and \
+                        np.array_equal(got["tissue"].get("id"), frame.id) and \
+                        np.array_equal(got["tissue"].get("position"), frame.position):
+                    state = got
+                    break
+    finally:
+        run.close()
+    if state is not None:
+        columns = {**state["tissue"], **columns}  # the frame's columns equal the slot's
+        next_id = int(state["next_id"])
+        note = (f"frame {k} (step {frame.step}, t = {frame.time:g} hr) of {path}: every "
+                f"column restored from its checkpoint")
+    else:
+        # birth: the time of the first frame that holds the id
+        uniq, first = np.unique(every_id, return_index=True)
+        first_frame = np.searchsorted(offsets, first, side="right") - 1
+        columns["birth_time"] = np.asarray(times, np.float64)[first_frame][
+            np.searchsorted(uniq, frame.id)]
+        next_id = int(every_id.max()) + 1 if len(every_id) else 0
+        note = (f"frame {k} (step {frame.step}, t = {frame.time:g} hr) of {path}: no "
+                f"checkpoint of that step, so ids, parents, positions, velocities and "
+                f"motilities are restored, birth times are those of the first frame holding "
+                f"each cell, and every other column (e.g. eta, t_div) starts afresh")
+    ids = columns["id"]
+    if len(np.unique(ids)) != len(ids) or (len(ids) and int(ids.max()) >= next_id):
+        raise _run_error(f"frame {k} of {path} has repeated cell ids, or ids beyond the next "
+                         f"free one ({next_id})")
+    return RunStart(path, k, int(frame.step), float(frame.time), height, columns, next_id,
+                    state is not None, note)
+
+
+def restore_initial_state(sim, scene) -> RunStart | None:
+    """For ``initial.kind = "run"``: put the stored state of the frame into ``sim`` (built on
+    its positions, its rules' columns added and set up); nothing otherwise. Every column the
+    frame or its checkpoint stores replaces what the set-up made (a column the new rules do not
+    have is dropped, one they add keeps its set-up values); the clock is at step 0, so time
+    columns (``birth_time`` and each rule's ``time_columns``) are shifted by the frame's
+    time: a cell born 3 hr before the frame has birth_time = -3, a division timer due in
+    2 hr has t_div = 2. Returns what was restored (also kept as ``sim.initial_run``)."""
+    if scene.initial.kind != "run":
+        return None
+    start = read_run_start(scene)
+    tissue = sim.tissue
+    if len(tissue) != len(start.columns["id"]):  # pragma: no cover - the same file, read twice
+        raise InitialConditionError(f"{start.path} changed while it was read",
+                                    key="initial.file")
+    snap = tissue.snapshot()
+    time_columns = set(TIME_COLUMNS)
+    for rule in sim.rules.values():
+        time_columns |= set(getattr(rule, "time_columns", ()))
+    for name, col in start.columns.items():
+        if name not in snap or snap[name].shape != np.shape(col):
+            continue  # not a column of this run's rules, or another kind of column
+        col = np.asarray(col, dtype=snap[name].dtype)
+        snap[name] = col - start.time if name in time_columns else col.copy()
+    sim.load_state({"step": 0, "next_id": start.next_id, "rng": sim.rng.bit_generator.state,
+                    "tissue": snap})
+    sim.initial_run = start
+    return start
 
 
 def read_positions(path: Path) -> np.ndarray:

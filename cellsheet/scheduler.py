@@ -19,7 +19,7 @@ from .geometry import kernels
 from .guard import check_step
 from .hooks.manager import (available_rules, check_contracts, check_pending, make_manager,
                             providers, register, resolve, rule_origin, rule_version)
-from .initial import initial_positions
+from .initial import initial_positions, restore_initial_state
 from .scene import Scene
 from .tissue import Tissue
 
@@ -113,6 +113,7 @@ class Simulation:
             for name, (shape, dtype, default) in getattr(rule, "columns", {}).items():
                 self.tissue.add_column(name, shape, dtype, default)
         self._hook("cellsheet_setup", sim=self, tissue=self.tissue)
+        restore_initial_state(self, scene)  # initial.kind = "run": the stored state of a frame
         self._finished = False
         self.substeps_taken = 0  # adaptive halvings so far
         self.stop_requested: str | None = None  # set by a signal handler; honoured between steps

@@ -31,8 +31,9 @@ class RunConfig:
 
 @attrs.frozen
 class InitialConfig:
-    kind: str = param("hexagonal", choices=("hexagonal", "file"),
-                      doc="a jittered hexagonal sheet, or positions read from a file")
+    kind: str = param("hexagonal", choices=("hexagonal", "file", "run"),
+                      doc="a jittered hexagonal sheet, positions read from a file, or a frame "
+                          "of an earlier run's output file")
     columns: int = param(38, min=1, doc="hexagonal: columns of cells along x")
     rows: int = param(40, min=1, doc="hexagonal: rows along y (sets the strip height)")
     mean_area: float = param(7.1, unit="µm²", min=0.0, strict_min=True,
@@ -41,8 +42,11 @@ class InitialConfig:
     x_start: float = param(2.0, unit="µm", doc="hexagonal: x of the first column, measured "
                                                "from the wall (domain.x_min)")
     jitter: float = param(0.05, min=0.0, doc="hexagonal: Gaussian jitter, in lattice spacings")
-    file: str = param("", doc="file: path to .csv (x, y per line) or .npy (N, 2), relative "
-                               "to the scene file")
+    file: str = param("", doc="file: path to .csv (x, y per line) or .npy (N, 2); run: a "
+                               "cellsheet output file (.h5); relative to the scene file")
+    frame: int | None = param(None, type=int,
+                              doc="run: the frame to start from, 0 = the first, negative "
+                                  "from the end; not given = -1, the last")
 
 
 @attrs.frozen

@@ -41,6 +41,7 @@ class DivisionTimer(Rule):
 
     name = "division_timer"
     columns = {"t_div": ((), np.float64, np.inf)}
+    time_columns = ("t_div",)  # a time on the clock: shifted when a run starts from a frame
 
     @attrs.frozen
     class Params:
