@@ -10,7 +10,10 @@ starts from the same initial sheet under every condition.
 
 Each task writes one HDF5 file ``DIR/c{condition}_r{run}.h5`` with the FrameWriter and
 Checkpointer of ``cellsheet run``. ``DIR/index.json`` lists the conditions, and for every run
-its seed, file and status; it is rewritten as runs finish. Running the same command again
+its seed, file and status; it is rewritten as runs finish. While a run goes, a thread of its
+task writes the step it has reached to ``DIR/.progress/c{condition}_r{run}.json`` about once a
+second (the simulation and its file are not touched); the progress bar sums those steps over
+all runs and gives the ETA. Running the same command again
 skips finished runs (their file holds the last step), continues partial files that hold a
 checkpoint (``cellsheet.io.checkpoint.resume``: bit-identical) and redoes the others.
 """
@@ -33,6 +36,8 @@ import numpy as np
 from .errors import CellsheetError, EnsembleError, OutputError, SceneError
 
 INDEX = "index.json"
+PROGRESS = ".progress"  # DIR/.progress/<run>.json: {"step": ..., "steps": ...} of a running task
+PROGRESS_INTERVAL = 1.0  # seconds between two progress reports of a run
 MAX_RUNS = 100_000  # runs (conditions x seeds) in one ensemble
 FORBIDDEN_SWEEPS = {"run.seed": "seeds come from --runs (run k gets seed k of the ensemble)",
                     "output.path": "each run writes its own file in the ensemble directory"}
@@ -238,8 +243,63 @@ def inspect_run(plan: Plan, task: Task, scene: dict | None = None, *, ours: bool
 
 
 # -- one task (runs on a worker) ---------------------------------------------------------------
+def progress_path(plan: Plan, task: Task) -> Path:
+    """Where the task of ``task`` reports the step it has reached while it runs."""
+    return plan.out / PROGRESS / f"{Path(task.file).stem}.json"
+
+
+def read_progress(path) -> int | None:
+    """The step a running task last reported, or None (no report yet, or unreadable)."""
+    try:
+        return int(json.loads(Path(path).read_text())["step"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+class ProgressReporter:
+    """A thread that writes ``{"step": sim.step_index, "steps": N}`` to ``path`` every
+    ``interval`` seconds (atomically: a temporary file, then a rename), once at the start
+    and once at the end. It only reads the step counter, so the run, its numbers and its
+    file are the same with or without it; a report that cannot be written is skipped."""
+
+    def __init__(self, path, sim, steps: int, interval: float | None = None):
+        import threading
+
+        self.path, self.sim, self.steps = Path(path), sim, int(steps)
+        self.interval = PROGRESS_INTERVAL if interval is None else float(interval)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, daemon=True,
+                                        name=f"cellsheet-progress-{self.path.stem}")
+
+    def write(self) -> None:
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
+            tmp.write_text(json.dumps({"step": int(self.sim.step_index), "steps": self.steps}))
+            os.replace(tmp, self.path)
+        except OSError:
+            pass  # progress is a convenience: never a reason for a run to fail
+
+    def _loop(self) -> None:
+        while not self._stop.wait(self.interval):
+            self.write()
+
+    def __enter__(self):
+        self.write()
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
+        self.write()
+
+
 def run_task(spec: dict) -> dict:
-    """Run (or continue) one run of an ensemble; never raises for a failed run."""
+    """Run (or continue) one run of an ensemble; never raises for a failed run.
+    ``spec["progress"]`` (optional): the file its ``ProgressReporter`` writes."""
+    import contextlib
+
     from .runner import prepare_run, resume_run
     from .scene import load_scene
 
@@ -253,7 +313,10 @@ def run_task(spec: dict) -> dict:
         else:
             scene = load_scene(spec["scene"], spec["overrides"])
             run = prepare_run(scene, output=path, overwrite=True)
-        summary = run.execute(figure=False)
+        report = ProgressReporter(spec["progress"], run.sim, spec["steps"]) \
+            if spec.get("progress") else contextlib.nullcontext()
+        with report:
+            summary = run.execute(figure=False)
         out.update(status="done", step=summary.step, cells=summary.cells)
     except CellsheetError as exc:
         out["error"] = str(exc)
@@ -356,6 +419,20 @@ class EnsembleResult:
                 if s["status"] != "done"]
 
 
+def _checkpoint_step(path: Path) -> int:
+    """The step a partial run's file will be resumed from (0 if it cannot be read)."""
+    import h5py
+
+    from .io.checkpoint import read_checkpoint
+
+    try:
+        with h5py.File(path, "r", libver="latest", swmr=True) as h5:
+            state = read_checkpoint(h5, verify=False)
+        return int(state["step"]) if state else 0
+    except (OSError, KeyError, ValueError, TypeError, CellsheetError):
+        return 0
+
+
 def run_ensemble(plan: Plan, *, client=None, scheduler: str | None = None,
                  workers: int | None = None, overwrite: bool = False, progress: bool = False
                  ) -> EnsembleResult:
@@ -387,38 +464,71 @@ def run_ensemble(plan: Plan, *, client=None, scheduler: str | None = None,
     write_index(plan, status)
     import shutil
 
+    # progress in steps, summed over the runs of this call (from where each one starts)
+    first = {t.file: _checkpoint_step(plan.path(t)) if mode == "resume" else 0
+             for t, mode in todo}
+    reached = dict(first)
     width = shutil.get_terminal_size((100, 20)).columns or 100  # 0 on a bare pty
-    bar = tqdm(total=len(plan.tasks), initial=len(plan.tasks) - len(todo), unit="run",
-               desc="runs", disable=not progress, ncols=min(width, 120))
+    bar = tqdm(total=sum(t.steps - first[t.file] for t, _ in todo), unit="step", desc="steps",
+               disable=not progress, ncols=min(width, 120), mininterval=0.5, smoothing=0.1)
+    finished = 0
+
+    def show() -> None:
+        bar.update(sum(reached[f] - first[f] for f in reached) - bar.n)
+        bar.set_postfix_str(f"runs {finished}/{len(todo)} done" + (
+            f", {len(plan.tasks) - len(todo)} before" if len(todo) < len(plan.tasks) else ""))
+
     own = None
     try:
         if todo:
             if client is None:
                 own = _Cluster(scheduler, workers, len(todo))
                 client = own.client
-            from dask.distributed import as_completed
+            from dask.distributed import wait
 
             futures = {}
             for task, mode in todo:
+                report = progress_path(plan, task)
+                report.unlink(missing_ok=True)  # a report left by an earlier call
                 spec = {"path": str(plan.path(task)), "scene": plan.scene,
-                        "overrides": list(task.overrides), "steps": task.steps, "mode": mode}
+                        "overrides": list(task.overrides), "steps": task.steps, "mode": mode,
+                        "progress": str(report) if progress else None}
                 fut = client.submit(run_task, spec, pure=False,
                                     key=f"cellsheet-{Path(task.file).stem}-{uuid.uuid4().hex}")
                 futures[fut] = task
                 status[task.file]["status"] = "running" if mode == "new" else "resuming"
             write_index(plan, status)
-            for fut in as_completed(list(futures)):
-                task = futures[fut]
-                try:
-                    result = fut.result()
-                except Exception as exc:  # the worker died, or Dask gave up on the task
-                    result = {"status": "failed", "error": f"{type(exc).__name__}: {exc}"}
-                result.pop("file", None)
-                if result.get("status") == "done" and status[task.file]["status"] == "resuming":
-                    result["resumed"] = True
-                status[task.file] = result
-                write_index(plan, status)
-                bar.update(1)
+            pending = dict(futures)
+            show()
+            while pending:
+                try:  # the finished ones, or after a second the reports of the others
+                    wait(list(pending), timeout=PROGRESS_INTERVAL, return_when="FIRST_COMPLETED")
+                except TimeoutError:
+                    pass
+                for fut in [f for f in pending if f.done()]:
+                    task = pending.pop(fut)
+                    try:
+                        result = fut.result()
+                    except Exception as exc:  # the worker died, or Dask gave up on the task
+                        result = {"status": "failed", "error": f"{type(exc).__name__}: {exc}"}
+                    result.pop("file", None)
+                    if result.get("status") == "done" and \
+                            status[task.file]["status"] == "resuming":
+                        result["resumed"] = True
+                    status[task.file] = result
+                    write_index(plan, status)
+                    finished += 1
+                    if result.get("status") == "done":
+                        reached[task.file] = task.steps
+                    else:  # a failed run will not take its remaining steps
+                        bar.total -= task.steps - reached[task.file]
+                    progress_path(plan, task).unlink(missing_ok=True)
+                if progress:
+                    for task in pending.values():
+                        step = read_progress(progress_path(plan, task))
+                        if step is not None:
+                            reached[task.file] = min(max(reached[task.file], step), task.steps)
+                show()
     except BaseException:
         for entry in status.values():
             if entry["status"] in ("running", "resuming"):
@@ -429,5 +539,9 @@ def run_ensemble(plan: Plan, *, client=None, scheduler: str | None = None,
         bar.close()
         if own is not None:
             own.close()
+        try:
+            (plan.out / PROGRESS).rmdir()  # only when no report is left in it
+        except OSError:
+            pass
     ran = tuple(t.file for t, _ in todo)
     return EnsembleResult(status, ran, tuple(t.file for t in plan.tasks if t.file not in ran))

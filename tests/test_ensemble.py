@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import logging
 import shutil
+import time
 from pathlib import Path
 
 import h5py
@@ -260,3 +261,40 @@ def test_cli_errors_are_one_line(tmp_path, capsys, extra, code, names):
     assert main(args) == code
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("cellsheet: error: ") and names in err
+
+
+# -- progress: steps summed over the runs, from reports the running tasks write ---------------
+def test_a_running_task_reports_the_step_it_has_reached(tmp_path):
+    import types
+
+    from cellsheet.ensemble import ProgressReporter, read_progress
+
+    sim = types.SimpleNamespace(step_index=0)
+    path = tmp_path / ".progress" / "c00_r00.json"
+    assert read_progress(path) is None
+    with ProgressReporter(path, sim, 500, interval=0.01):
+        assert read_progress(path) == 0  # written at the start
+        sim.step_index = 137  # the simulation advances; the thread reports it
+        for _ in range(500):
+            if read_progress(path) == 137:
+                break
+            time.sleep(0.01)
+        assert read_progress(path) == 137
+        assert json.loads(path.read_text())["steps"] == 500
+        sim.step_index = 200
+    assert read_progress(path) == 200  # and once more at the end
+
+
+def test_progress_counts_steps_of_every_run_and_changes_no_file(reference, threads, tmp_path,
+                                                               capsys):
+    plan = small_plan(tmp_path / "progress")
+    total = sum(t.steps for t in plan.tasks)
+    result = run_ensemble(plan, client=threads, progress=True)
+    assert not result.failed
+    err = capsys.readouterr().err.replace("\r", "\n")
+    last = [line for line in err.splitlines() if line.startswith("steps:")][-1]
+    assert f"{total}/{total}" in last and f"runs {len(plan.tasks)}/{len(plan.tasks)} done" in last
+    assert "step/s" in err or "s/step" in err  # a rate, so an ETA, in steps
+    assert not (plan.out / ".progress").exists()  # the reports are removed
+    for task in plan.tasks:
+        assert_same_file(plan.path(task), reference.path(task))
