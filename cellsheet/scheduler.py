@@ -20,7 +20,7 @@ from .geometry import voronoi_kernels as kernels
 from .guard import check_step
 from .hooks.manager import (available_rules, check_contracts, check_pending, make_manager,
                             providers, register, resolve, rule_origin, rule_version)
-from .initial import initial_positions
+from .initial import initial_positions, restore_initial_state
 from . import profiling as _profiling
 from .plan import (MOTILITY_CONSUMERS, PER_RULE, RunPlan, check_needs, make_plan,
                    refuse_wrappers)
@@ -112,6 +112,7 @@ class Simulation:
             for name, (shape, dtype, default) in getattr(rule, "columns", {}).items():
                 self.tissue.add_column(name, shape, dtype, default)
         self._whole("cellsheet_setup", sim=self, tissue=self.tissue)
+        restore_initial_state(self, scene)  # initial.kind = "run": the stored state of a frame
         self._finished = False
         self.substeps_taken = 0  # adaptive halvings so far
         self.stop_requested: str | None = None  # set by a signal handler; honoured between steps
