@@ -8,7 +8,8 @@
 - ``series``: N_t, v̄(t), x_b(t), the border speed, velocity and motility fields;
 - ``ensemble_stats``: ⟨·⟩ over runs with the standard deviation and standard error;
 - ``rundata``: ``load_run`` -> ``RunData``, what the table and the calibrator read from a
-  run file;
+  run file; ``open_frames`` -> ``RunFrames``: every frame's per-cell observables as columns
+  (``run.frame(k).to_dataframe()``, ``run.to_dataframe()``);
 - ``comparison``: the paper-against-cellsheet table (``PAPER``, per-run metrics,
   ``comparison_table``, ``write_table``; docs/results.md).
 
@@ -25,7 +26,7 @@ from .profiles import (NBINS, Profiles, bin_centres, bin_index, binned_count, bi
 from .series import (BORDER_FIT_START, Field, LineFit, TimeSeries, border_speed, time_series,
                      vector_field)
 from .snapshot import Snapshot, frames_at, load_snapshot, nearest_frame, run_boundary
-from .rundata import RunData, load_run
+from .rundata import COLUMNS, CellFrame, RunData, RunFrames, load_run, open_frames
 
 __all__ = ["PERIPHERAL_AREA", "NBINS", "BORDER_FIT_START", "Polarity", "Profiles", "TimeSeries",
            "LineFit", "Field", "EnsembleStats", "Snapshot", "hexatic_order", "polarity",
@@ -35,4 +36,5 @@ __all__ = ["PERIPHERAL_AREA", "NBINS", "BORDER_FIT_START", "Polarity", "Profiles
            "on_common_times", "histogram_stats", "load_snapshot", "nearest_frame", "frames_at",
            "run_boundary", "PAPER", "Births", "ConditionRuns", "DirectorStats", "Row",
            "Windows", "births", "comparison_table", "director_stats", "run_births",
-           "write_table", "RunData", "load_run"]
+           "write_table", "RunData", "load_run", "COLUMNS", "CellFrame", "RunFrames",
+           "open_frames"]
