@@ -133,6 +133,7 @@ def _parser() -> argparse.ArgumentParser:
     sco.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="override a scene value for every run")
     sco.add_argument("--workers", type=int, help="worker processes (default: one per core)")
+    _add_output_commands(sub)
     return p
 
 
@@ -193,6 +194,8 @@ def _main(argv=None) -> int:
             from .calibration import score_cli
 
             return score_cli(args)
+        if args.command in OUTPUT_COMMANDS:
+            return OUTPUT_COMMANDS[args.command](args)
     except CellsheetError as exc:
         print(f"cellsheet: error: {exc}", file=sys.stderr)
         if getattr(exc, "abandon_process", False):
@@ -465,6 +468,95 @@ def _default_reads(cls) -> frozenset:
         return frozenset(cls().reads)
     except Exception:  # a third-party rule that needs arguments to be built
         return frozenset()
+
+
+# -- export, movie, view, recover: reading an output file ------------------------------------
+def _add_output_commands(sub) -> None:
+    exp = sub.add_parser("export", help="write a run's frames as VTK (ParaView), CSV or Parquet")
+    exp.add_argument("run", metavar="RUN.h5", help="output file of cellsheet run")
+    exp.add_argument("--to", required=True, choices=["vtk", "csv", "parquet"],
+                     help="vtk: one .vtu polygon mesh per frame and a .pvd series; csv, "
+                          "parquet: one row per cell and frame")
+    exp.add_argument("--frames", metavar="SPEC",
+                     help="frames to write: 0:10, -1, 0,5,10 (default: all)")
+    exp.add_argument("-o", "--output", required=True, metavar="DIR", help="directory to write")
+    exp.add_argument("-q", "--quiet", action="store_true", help="do not list the files written")
+
+    mov = sub.add_parser("movie", help="a run's tessellation over time as MP4 (ffmpeg) or GIF")
+    mov.add_argument("run", metavar="RUN.h5", help="output file of cellsheet run")
+    mov.add_argument("--color", "--colour", dest="color", default="area",
+                     choices=["area", "hexatic", "speed", "defects", "polarity"],
+                     help="what colours the cells (area)")
+    mov.add_argument("--fps", type=int, default=8, help="frames per second (8)")
+    mov.add_argument("--frames", metavar="SPEC",
+                     help="frames to show: 0:10, ::5, 0,5,10 (default: all)")
+    mov.add_argument("-o", "--output", metavar="FILE",
+                     help="FILE.mp4 or FILE.gif (default: beside RUN.h5; MP4 needs ffmpeg)")
+
+    vw = sub.add_parser("view", help="browse a run's frames in a window (slider, colours, "
+                                     "the values of the cell under the mouse)")
+    vw.add_argument("run", metavar="RUN.h5", help="output file of cellsheet run")
+    vw.add_argument("--color", "--colour", dest="color", default="area",
+                    choices=["area", "hexatic", "speed", "defects", "polarity"],
+                    help="what colours the cells at first (area)")
+
+    rec = sub.add_parser("recover", help="copy a file left open by a killed run into one "
+                                         "every HDF5 tool opens (the original is not changed)")
+    rec.add_argument("run", metavar="RUN.h5", help="output file of cellsheet run")
+    rec.add_argument("-o", "--output", metavar="CLEAN.h5",
+                     help="the copy to write (default: RUN.recovered.h5 beside it)")
+    rec.add_argument("--overwrite", action="store_true", help="replace an existing copy")
+
+
+def _note_left_open(path) -> None:
+    """One line on stderr when ``path`` was left open by its writer (readable here, refused
+    by other HDF5 tools)."""
+    from .io.recover import left_open, recover_hint
+
+    if left_open(path):
+        print(f"cellsheet: note: {recover_hint(path)}", file=sys.stderr)
+
+
+def _export(args) -> int:
+    from .export import export_run
+
+    written = export_run(args.run, args.to, args.output, frames=args.frames)
+    _note_left_open(args.run)
+    if not args.quiet:
+        for path in written:
+            print(path)
+    return 0
+
+
+def _movie(args) -> int:
+    from .movie import write_movie
+
+    movie = write_movie(args.run, args.output, colour=args.color, fps=args.fps,
+                        frames=args.frames)
+    _note_left_open(args.run)
+    if movie.note:
+        print(f"cellsheet: {movie.note}", file=sys.stderr)
+    print(f"{movie.kind.upper()}, {movie.frames} frames: {movie.path}")
+    return 0
+
+
+def _view(args) -> int:
+    from .viewer import view
+
+    _note_left_open(args.run)
+    view(args.run, colour=args.color)
+    return 0
+
+
+def _recover(args) -> int:
+    from .io.recover import recover
+
+    out = recover(args.run, args.output, overwrite=args.overwrite)
+    print(f"clean copy: {out}")
+    return 0
+
+
+OUTPUT_COMMANDS = {"export": _export, "movie": _movie, "view": _view, "recover": _recover}
 
 
 if __name__ == "__main__":  # pragma: no cover

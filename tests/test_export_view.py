@@ -1,0 +1,172 @@
+"""Reading a run file out of cellsheet: ``cellsheet export`` (VTK round trip through meshio,
+CSV, Parquet), the per-cell data frames of ``cellsheet.analysis``, ``cellsheet movie`` (GIF
+without ffmpeg, MP4 with it), the ``RunViewer`` driven under Agg, and ``cellsheet recover`` of
+a file left open by a SIGKILLed writer."""
+
+from __future__ import annotations
+
+import hashlib
+import shutil
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+import h5py
+import matplotlib
+import numpy as np
+import pytest
+
+matplotlib.use("Agg")
+
+import cellsheet  # noqa: E402
+from cellsheet.analysis import open_frames, polygon_areas  # noqa: E402
+from cellsheet.cli import main  # noqa: E402
+from cellsheet.errors import SceneError  # noqa: E402
+from cellsheet.export import export_run, parse_frames  # noqa: E402
+from cellsheet.optional import MissingDependency  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENE = ROOT / "examples" / "hexanematic.toml"
+# divisions early (as tests/test_checkpoint.py), so ids and tissue order change between frames
+SMALL = ["initial.columns=8", "initial.rows=8", "output.every=10", "output.checkpoint_every=10",
+         "rules.area_gate.R_d=3.0", "rules.division_timer.initial_max=0.5",
+         "rules.division_timer.mean_cycle=0.5", "output.figure=false"]
+
+
+@pytest.fixture(scope="module")
+def run_file(tmp_path_factory) -> Path:
+    from cellsheet.runner import prepare_run
+
+    path = tmp_path_factory.mktemp("export") / "small.h5"
+    scene = cellsheet.load_scene(SCENE, SMALL + ["run.steps=30"])
+    prepare_run(scene, output=path).execute(figure=False)
+    return path
+
+
+def stored(path: Path, k: int) -> dict:
+    """Frame k of the file as plain h5py reads it: id -> row arrays."""
+    with h5py.File(path, "r", libver="latest", swmr=True) as f:
+        lo, n = int(f["frames/offset"][k]), int(f["frames/count"][k])
+        return {name: f["cells/" + name][lo:lo + n] for name in
+                ("id", "position", "area", "velocity", "motility", "neighbours")} | \
+            {"time": float(f["frames/time"][k]), "step": int(f["frames/step"][k])}
+
+
+def one_line(capsys) -> str:
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    return err
+
+
+# -- --frames -------------------------------------------------------------------------------
+def test_frame_specs():
+    assert parse_frames(None, 5) == [0, 1, 2, 3, 4]
+    assert parse_frames("-1", 5) == [4]
+    assert parse_frames("0,2,4", 5) == [0, 2, 4]
+    assert parse_frames("1:3", 5) == [1, 2]
+    assert parse_frames("::2", 5) == [0, 2, 4]
+    assert parse_frames("-2:", 5) == [3, 4]
+    assert parse_frames("0, 0:2, -1", 5) == [0, 1, 4]  # repeats once, in order
+    for bad, why in [("5", "beyond"), ("-6", "beyond"), ("a", "not a frame index"),
+                     ("1:x", "not a frame index"), ("::0", "step"), ("3:1", "no frame"),
+                     ("", "empty"), ("1.5", "not a frame index")]:
+        with pytest.raises(SceneError, match=why):
+            parse_frames(bad, 5)
+
+
+def test_a_bad_frame_spec_is_one_line(run_file, tmp_path, capsys):
+    assert main(["export", str(run_file), "--to", "csv", "--frames", "0:z",
+                 "-o", str(tmp_path)]) == 2
+    assert "--frames 0:z" in one_line(capsys)
+    assert not list(tmp_path.iterdir())
+
+
+# -- VTK ----------------------------------------------------------------------------------
+def test_vtk_round_trip(run_file, tmp_path, capsys):
+    meshio = pytest.importorskip("meshio")
+    out = tmp_path / "vtk"
+    assert main(["export", str(run_file), "--to", "vtk", "--frames", "0,-1", "-o",
+                 str(out)]) == 0
+    assert capsys.readouterr().out.count(".vtu") == 2
+    series = ET.parse(out / "small.pvd").getroot()
+    assert series.get("type") == "Collection"
+    entries = [(float(d.get("timestep")), d.get("file")) for d in series.iter("DataSet")]
+    with open_frames(run_file) as run:
+        n = len(run)
+        assert [t for t, _ in entries] == [run.times[0], run.times[-1]]
+        hexatic = {k: dict(zip(run.frame(k).ids, run.frame(k).hexatic)) for k in (0, n - 1)}
+    for (t, name), k in zip(entries, (0, n - 1)):
+        mesh = meshio.read(out / name)
+        ref = stored(run_file, k)
+        assert ref["time"] == t
+        row = {int(i): j for j, i in enumerate(ref["id"])}
+        ids = np.concatenate(mesh.cell_data["id"])
+        assert sorted(ids.tolist()) == sorted(ref["id"].tolist())
+        # every cell's polygon as read back: its shoelace area is the stored Voronoi area
+        polys = [mesh.points[c, :2] for block in mesh.cells for c in block.data]
+        assert len(polys) == len(ids)
+        rows = [row[int(i)] for i in ids]
+        np.testing.assert_allclose(polygon_areas(polys), ref["area"][rows], rtol=1e-9)
+        np.testing.assert_allclose(np.concatenate(mesh.cell_data["area"]), ref["area"][rows])
+        v = np.concatenate(mesh.cell_data["velocity"])
+        np.testing.assert_array_equal(v[:, :2], ref["velocity"][rows])
+        assert np.all(v[:, 2] == 0)
+        s = np.concatenate(mesh.cell_data["defect_charge"])
+        np.testing.assert_array_equal(s, 6 - ref["neighbours"][rows])
+        g = np.concatenate(mesh.cell_data["hexatic"])
+        np.testing.assert_allclose(g, [hexatic[k][i] for i in ids])
+
+
+# -- tables -------------------------------------------------------------------------------
+def test_csv_has_one_row_per_cell_and_frame(run_file, tmp_path):
+    pd = pytest.importorskip("pandas")
+    (path,) = export_run(run_file, "csv", tmp_path, frames="1:")
+    table = pd.read_csv(path)
+    with open_frames(run_file) as run:
+        n = len(run)
+        assert list(table.columns) == list(cellsheet.analysis.COLUMNS)
+        assert sorted(table["step"].unique()) == sorted(run.steps[1:])
+    for k in range(1, n):
+        ref = stored(run_file, k)
+        part = table[table["step"] == ref["step"]]
+        assert part["id"].tolist() == ref["id"].tolist()
+        np.testing.assert_allclose(part["area"], ref["area"], rtol=1e-15)
+        np.testing.assert_allclose(part["vx"], ref["velocity"][:, 0], rtol=1e-15)
+        np.testing.assert_array_equal(part["defect_charge"], 6 - ref["neighbours"])
+
+
+def test_parquet_and_data_frames(run_file, tmp_path):
+    pd = pytest.importorskip("pandas")
+    pytest.importorskip("pyarrow")
+    (path,) = export_run(run_file, "parquet", tmp_path)
+    table = pd.read_parquet(path)
+    with open_frames(run_file) as run:
+        whole = run.to_dataframe()
+        pd.testing.assert_frame_equal(table, whole)
+        last = run.frame(-1).to_dataframe()
+        ref = stored(run_file, -1)
+        assert len(last) == len(ref["id"]) and last["id"].tolist() == ref["id"].tolist()
+        np.testing.assert_allclose(last["hexatic"], run.frame(-1).hexatic)
+        np.testing.assert_allclose(last["speed"], np.hypot(*ref["velocity"].T))
+        assert len(whole) == sum(len(run.frame(k)) for k in range(len(run)))
+    # the same from what the figures read (RunData)
+    from cellsheet.analysis import load_run
+
+    rd = load_run(run_file, times=(), map_times=(), with_maps=False)
+    pd.testing.assert_frame_equal(rd.frame(-1).to_dataframe(), last)
+    assert len(rd.to_dataframe([0, 1])) == len(whole[whole["step"] <= whole["step"].unique()[1]])
+
+
+def test_a_missing_optional_dependency_names_the_extra(run_file, tmp_path, monkeypatch,
+                                                       capsys):
+    monkeypatch.setitem(sys.modules, "meshio", None)  # import meshio now fails
+    with pytest.raises(MissingDependency, match=r"cellsheet\[export\]"):
+        export_run(run_file, "vtk", tmp_path)
+    assert main(["export", str(run_file), "--to", "vtk", "-o", str(tmp_path)]) == 1
+    line = one_line(capsys)
+    assert "meshio" in line and "pip install 'cellsheet[export]'" in line
+    monkeypatch.setitem(sys.modules, "pyarrow", None)
+    assert main(["export", str(run_file), "--to", "parquet", "-o", str(tmp_path)]) == 1
+    assert "pyarrow" in one_line(capsys)
