@@ -170,3 +170,43 @@ def test_a_missing_optional_dependency_names_the_extra(run_file, tmp_path, monke
     monkeypatch.setitem(sys.modules, "pyarrow", None)
     assert main(["export", str(run_file), "--to", "parquet", "-o", str(tmp_path)]) == 1
     assert "pyarrow" in one_line(capsys)
+
+
+# -- movie --------------------------------------------------------------------------------
+def test_movie_without_ffmpeg_is_a_gif(run_file, tmp_path, monkeypatch, capsys):
+    from PIL import Image
+
+    monkeypatch.setitem(matplotlib.rcParams, "animation.ffmpeg_path", "no-such-ffmpeg-here")
+    asked = tmp_path / "m.mp4"
+    assert main(["movie", str(run_file), "--color", "defects", "--fps", "4", "--frames", "0:3",
+                 "-o", str(asked)]) == 0
+    cap = capsys.readouterr()
+    gif = tmp_path / "m.gif"
+    assert "GIF" in cap.out and str(gif) in cap.out
+    assert "ffmpeg is not on PATH" in cap.err and str(asked) in cap.err
+    assert not asked.exists()
+    with Image.open(gif) as im:
+        assert im.format == "GIF" and im.n_frames == 3
+        im.seek(2)
+        assert np.asarray(im.convert("RGB")).std() > 5  # not blank
+        assert im.info["duration"] == 250  # 4 fps
+
+
+def test_movie_suffix_and_colour_are_checked(run_file, tmp_path, capsys):
+    assert main(["movie", str(run_file), "-o", str(tmp_path / "m.avi")]) == 2
+    assert ".mp4 or .gif" in one_line(capsys)
+    with pytest.raises(SystemExit):
+        main(["movie", str(run_file), "--color", "pressure"])
+
+
+@pytest.mark.skipif(shutil.which("ffmpeg") is None, reason="ffmpeg is not on PATH")
+def test_movie_with_ffmpeg_is_an_mp4(run_file, tmp_path, capsys):
+    out = tmp_path / "m.mp4"
+    assert main(["movie", str(run_file), "--frames", "0:3", "--fps", "5", "-o", str(out)]) == 0
+    assert "MP4" in capsys.readouterr().out
+    probe = subprocess.run(["ffmpeg", "-v", "error", "-i", str(out), "-map", "0:v:0", "-c",
+                            "copy", "-f", "null", "-"], capture_output=True, text=True)
+    assert probe.returncode == 0, probe.stderr
+    frames = subprocess.run(["ffmpeg", "-i", str(out), "-map", "0:v:0", "-f", "null", "-"],
+                            capture_output=True, text=True).stderr
+    assert "frame=    3" in frames or "frame=3" in frames.replace(" ", "")
