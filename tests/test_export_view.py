@@ -210,3 +210,56 @@ def test_movie_with_ffmpeg_is_an_mp4(run_file, tmp_path, capsys):
     frames = subprocess.run(["ffmpeg", "-i", str(out), "-map", "0:v:0", "-f", "null", "-"],
                             capture_output=True, text=True).stderr
     assert "frame=    3" in frames or "frame=3" in frames.replace(" ", "")
+
+
+# -- viewer -------------------------------------------------------------------------------
+def test_the_viewer_follows_slider_radio_and_mouse(run_file):
+    from matplotlib.backend_bases import MouseEvent
+
+    from cellsheet.viewer import RunViewer
+
+    with open_frames(run_file) as run:
+        v = RunViewer(run, figsize=(6.0, 3.5))
+        v.fig.canvas.draw_idle = lambda *a, **k: None  # under Agg each would be a full draw
+        assert v.frame_index == 0 and v.colour == "area"
+        v.slider.set_val(2)  # the widget, as a drag would move it
+        assert v.frame_index == 2 and f"step {run.steps[2]}" in v.ax.get_title()
+        v.radio.set_active(list(cellsheet.movie.COLOURINGS).index("hexatic"))
+        assert v.colour == "hexatic" and v._pc.get_clim() == (0.0, 1.0)
+        np.testing.assert_allclose(v.values, run.frame(2).hexatic)
+        v.set_frame(-1)
+        assert v.frame_index == len(run) - 1 and v.slider.val == len(run) - 1
+        v.set_colour("defects")
+        assert v.radio.value_selected == "defects"
+
+        f = run.frame(-1)
+        ref = stored(run_file, -1)
+        for row in (3, len(f) // 2):
+            x, y = f.centroids[row]
+            text = v.hover(x, y)
+            cid = int(f.ids[row])
+            assert text.startswith(f"cell {cid},")
+            assert f"area {ref['area'][list(ref['id']).index(cid)]:.3g} µm²" in text
+        # the mouse, through the canvas' event
+        v.fig.canvas.draw()
+        row = len(f) - 1
+        px, py = v.ax.transData.transform(f.centroids[row])
+        v.fig.canvas.callbacks.process("motion_notify_event",
+                                       MouseEvent("motion_notify_event", v.fig.canvas, px, py))
+        assert v.text.get_text().startswith(f"cell {int(f.ids[row])},")
+        # outside the tissue nothing changes; the selected cell is followed across frames
+        assert v.hover(f.position[:, 0].max() + 50.0, 1.0) == v.text.get_text()
+        v.set_frame(0)
+        first = run.frame(0)
+        if int(f.ids[row]) in first.ids:
+            assert v.info.startswith(f"cell {int(f.ids[row])},")
+        else:
+            assert v.info == f"cell {int(f.ids[row])} is not in this frame"
+
+
+def test_view_without_a_display_says_so(run_file, monkeypatch, capsys):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    assert main(["view", str(run_file)]) == 1
+    line = one_line(capsys)
+    assert "display" in line and f"cellsheet movie {run_file}" in line
