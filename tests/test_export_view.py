@@ -263,3 +263,81 @@ def test_view_without_a_display_says_so(run_file, monkeypatch, capsys):
     assert main(["view", str(run_file)]) == 1
     line = one_line(capsys)
     assert "display" in line and f"cellsheet movie {run_file}" in line
+
+
+# -- recover ------------------------------------------------------------------------------
+KILLED_RUN = textwrap.dedent("""
+    import os, signal, sys
+    import cellsheet
+    from cellsheet.runner import prepare_run
+
+    class Kill(cellsheet.Rule):
+        name = "kill_at"
+
+        @cellsheet.hookimpl
+        def cellsheet_observe(self, sim):
+            if sim.step_index == 25:
+                os.kill(os.getpid(), signal.SIGKILL)
+
+    scene = cellsheet.load_scene(sys.argv[1], sys.argv[3:])
+    prepare_run(scene, output=sys.argv[2], observers=[Kill()]).execute(figure=False)
+""")
+
+
+@pytest.fixture(scope="module")
+def killed(tmp_path_factory) -> Path:
+    """A run SIGKILLed at step 25: frames 0, 10, 20 flushed, the file never closed."""
+    path = tmp_path_factory.mktemp("killed") / "killed.h5"
+    proc = subprocess.run([sys.executable, "-c", KILLED_RUN, str(SCENE), str(path), *SMALL,
+                           "run.steps=40"], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == -9, proc.stderr
+    return path
+
+
+def digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def test_recover_makes_a_killed_file_readable_everywhere(killed, tmp_path, capsys):
+    from cellsheet.io.recover import left_open
+
+    before = digest(killed)
+    with pytest.raises(OSError, match="already open for write"):
+        h5py.File(killed, "r")
+    assert left_open(killed)
+    clean = tmp_path / "clean.h5"
+    assert main(["recover", str(killed), "-o", str(clean)]) == 0
+    assert str(clean) in capsys.readouterr().out
+    assert digest(killed) == before  # never modified
+    assert not left_open(clean)
+    with h5py.File(killed, "r", libver="latest", swmr=True) as a, h5py.File(clean, "r") as b:
+        assert a["frames/step"][:].tolist() == [0, 10, 20]
+        assert dict(a.attrs).keys() == dict(b.attrs).keys()
+        assert all(np.array_equal(a.attrs[k], b.attrs[k]) for k in a.attrs)
+        names = []
+        a.visititems(lambda n, o: names.append(n) if isinstance(o, h5py.Dataset) else None)
+        assert "cells/position" in names and "checkpoint/current" in names
+        for name in names:
+            np.testing.assert_array_equal(a[name][()], b[name][()], err_msg=name)
+    with cellsheet.io.open_run(clean) as r:  # and cellsheet still reads it
+        np.testing.assert_array_equal(r.frame(-1).position, stored(killed, -1)["position"])
+    # the default name beside it; an existing copy or the original itself are refused
+    assert main(["recover", str(killed)]) == 0
+    assert (killed.parent / "killed.recovered.h5").is_file()
+    assert main(["recover", str(killed)]) == 4
+    assert "exists" in one_line(capsys)
+    assert main(["recover", str(killed), "-o", str(killed)]) == 4
+    assert "onto itself" in one_line(capsys)
+    assert digest(killed) == before
+
+
+def test_reading_a_killed_file_points_to_recover(killed, tmp_path, capsys):
+    assert main(["export", str(killed), "--to", "csv", "-o", str(tmp_path), "-q"]) == 0
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and f"cellsheet recover {killed}" in err
+    clean = tmp_path / "clean.h5"
+    assert main(["recover", str(killed), "-o", str(clean)]) == 0
+    capsys.readouterr()
+    assert main(["export", str(clean), "--to", "csv", "-o", str(tmp_path / "c"), "-q"]) == 0
+    assert capsys.readouterr().err == ""
+    assert (tmp_path / "c" / "clean.csv").read_text() == (tmp_path / "killed.csv").read_text()

@@ -123,7 +123,9 @@ class FrameWriter(Rule):
                 reason = "the disk is full or the file-size limit is reached"
             self.broken = (f"cannot write {self.path} after step {self._last_step}: {reason}; "
                            f"the frames flushed before are kept (continue with "
-                           f"cellsheet run --resume {self.path} once there is space)")
+                           f"cellsheet run --resume {self.path} once there is space; "
+                           f"cellsheet recover {self.path} writes a copy other HDF5 tools "
+                           "open)")
             abandon(self.file)  # HDF5's state is unknown: never flushed or closed again
             self.file = None
             err = OutputError(self.broken)
@@ -190,18 +192,17 @@ class FrameWriter(Rule):
         self._last_step = int(steps[k - 1]) if k else -1
 
     def _rebuild(self) -> h5py.File:
+        from .recover import copy_file
+
         tmp = self.path.with_name(self.path.name + ".resume")
         try:
-            with h5py.File(self.path, "r", libver="latest", swmr=True) as src, \
-                    h5py.File(tmp, "w", libver="latest") as dst:
-                for key, value in src.attrs.items():
-                    dst.attrs[key] = value
-                for name in src:
-                    src.copy(src[name], dst, name=name)
+            copy_file(self.path, tmp)
             os.replace(tmp, self.path)
             return h5py.File(self.path, "a", libver="latest")
         except OSError as exc:
-            raise OutputError(f"cannot append to {self.path}: {exc}") from None
+            raise OutputError(f"cannot append to {self.path}: {exc} (its writer did not close "
+                              f"it; cellsheet recover {self.path} -o COPY.h5 writes a clean "
+                              "copy to continue or read)") from None
 
     # -- file lifecycle ----------------------------------------------------------------------
     def _open(self, sim) -> None:
@@ -323,7 +324,11 @@ class RunFile:
         try:
             self.h5 = h5py.File(self.path, "r", libver="latest", swmr=True)
         except OSError as exc:
-            raise OutputError(f"cannot read {self.path}: {exc}") from None
+            from .recover import left_open
+
+            hint = f" (its writer did not close it: try cellsheet recover {self.path})" \
+                if left_open(self.path) else ""
+            raise OutputError(f"cannot read {self.path}: {exc}{hint}") from None
         if "frames" not in self.h5 or "cells" not in self.h5:
             raise OutputError(f"{self.path} is not a cellsheet output file")
         problem = None if live_writer(self.path) else self._index_problem()  # else mid-write
