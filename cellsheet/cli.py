@@ -541,8 +541,9 @@ def _movie(args) -> int:
 
 
 def _view(args) -> int:
-    from .viewer import view
+    from .viewer import check_display, view
 
+    check_display(args.run)  # before anything else: without a window, that is the one line
     _note_left_open(args.run)
     view(args.run, colour=args.color)
     return 0

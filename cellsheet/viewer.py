@@ -90,6 +90,7 @@ class RunViewer:
         self.radio = RadioButtons(fig.add_axes([0.01, 0.35, 0.13, 0.4]), list(COLOURINGS),
                                   active=list(COLOURINGS).index(colour))
         self.text = fig.text(0.01, 0.02, "", fontsize=8, family="monospace")
+        (self._mark,) = self.ax.plot([], [], color="red", lw=1.5, zorder=5)  # the selected cell
         from .plotting import strip_axes
 
         strip_axes(self.ax, height=run.height, x_min=run.x_min, x_max=self.x_max)
@@ -196,12 +197,16 @@ class RunViewer:
     def _show_selected(self) -> None:
         f = self.frame
         rows = np.flatnonzero(f.ids == self.selected) if self.selected is not None else []
+        outline = np.empty((0, 2))
         if len(rows):
             self.info = cell_text(f, int(rows[0]))
+            poly = f.polygon_list()[int(rows[0])]
+            outline = np.vstack([poly, poly[:1]]) if len(poly) else outline
         elif self.selected is not None:
             self.info = f"cell {self.selected} is not in this frame"
         else:
             self.info = "move the mouse over a cell"
+        self._mark.set_data(outline[:, 0], outline[:, 1])
         self.text.set_text(self.info)
         if self._ready:
             self.fig.canvas.draw_idle()
@@ -216,12 +221,17 @@ class RunViewer:
         plt.show()
 
 
-def view(path, *, colour: str = "area") -> None:
-    """Open the viewer on the run file ``path`` (blocks until the window is closed)."""
+def check_display(path) -> None:
+    """One ``CellsheetError`` line when no window can be opened for ``path``."""
     problem = display_problem()
     if problem:
         raise CellsheetError(f"cellsheet view needs a window, but {problem}; write a movie "
                              f"instead: cellsheet movie {path}")
+
+
+def view(path, *, colour: str = "area") -> None:
+    """Open the viewer on the run file ``path`` (blocks until the window is closed)."""
+    check_display(path)
     check_colour(colour)
     with RunFrames(path) as run:
         RunViewer(run, colour=colour).show()

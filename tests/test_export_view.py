@@ -240,6 +240,8 @@ def test_the_viewer_follows_slider_radio_and_mouse(run_file):
             cid = int(f.ids[row])
             assert text.startswith(f"cell {cid},")
             assert f"area {ref['area'][list(ref['id']).index(cid)]:.3g} µm²" in text
+            poly = f.polygon_list()[row]  # outlined
+            np.testing.assert_array_equal(v._mark.get_xydata(), np.vstack([poly, poly[:1]]))
         # the mouse, through the canvas' event
         v.fig.canvas.draw()
         row = len(f) - 1
@@ -257,12 +259,13 @@ def test_the_viewer_follows_slider_radio_and_mouse(run_file):
             assert v.info == f"cell {int(f.ids[row])} is not in this frame"
 
 
-def test_view_without_a_display_says_so(run_file, monkeypatch, capsys):
+def test_view_without_a_display_says_so(run_file, killed, monkeypatch, capsys):
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
-    assert main(["view", str(run_file)]) == 1
-    line = one_line(capsys)
-    assert "display" in line and f"cellsheet movie {run_file}" in line
+    for path in (run_file, killed):  # a killed run's file too: that line alone
+        assert main(["view", str(path)]) == 1
+        line = one_line(capsys)
+        assert "display" in line and f"cellsheet movie {path}" in line
 
 
 # -- recover ------------------------------------------------------------------------------
