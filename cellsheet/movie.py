@@ -126,6 +126,8 @@ def write_movie(path, out=None, *, colour: str = "area", fps: int = 8, frames=No
         strip_axes(ax, height=run.height, x_min=run.x_min, x_max=x_max)
         fig.colorbar(cm.ScalarMappable(norm=norm, cmap=cmap), ax=ax, ticks=colour_ticks(colour),
                      label=COLOURINGS[colour].label, shrink=0.85)
+        fig.get_layout_engine().execute(fig)  # once: the layout is the same in every frame
+        fig.set_layout_engine("none")
         try:
             target.parent.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
