@@ -144,6 +144,11 @@ def test_a_full_disk_is_one_line_and_the_run_resumes(tmp_path, full, blind):
     assert p.returncode == 4, p.stderr
     line = one_line(p.stderr)
     assert "--resume" in line and ("full" in line or "limit" in line)
+    # a failed write leaves the file open (other HDF5 tools refuse it): the line says what
+    # makes a copy they open; a stop before the write closes the file normally
+    from cellsheet.io.recover import left_open
+
+    assert left_open(out) == blind and ("cellsheet recover" in line) == blind
     with h5py.File(out, "r", libver="latest", swmr=True) as f:
         steps = f["frames/step"][:]
         assert 0 < steps[-1] < 1500
