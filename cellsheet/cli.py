@@ -34,6 +34,10 @@ EXAMPLES = {
     "score": "cellsheet score examples/hexanematic.toml --targets "
              "examples/targets/calibration.toml --runs 3 --horizon 50",
     "scenes": "cellsheet scenes show ablations/kappa0 > my_scene.toml",
+    "export": "cellsheet export out/run.h5 --to vtk -o out/vtk     # ParaView opens run.pvd",
+    "movie": "cellsheet movie out/run.h5 --color hexatic -o out/run.mp4",
+    "view": "cellsheet view out/run.h5",
+    "recover": "cellsheet recover out/killed.h5 -o out/clean.h5",
 }
 
 
