@@ -1,5 +1,5 @@
 """Calibration: scene values whose ensembles reproduce target observables
-(``cellsheet calibrate SCENE --targets TARGETS.toml --param KEY=LO:HI[:log] ... -o DIR``;
+(``cellsheet calibrate SCENE --targets TARGETS.toml --param KEY=LO:HI[:log] [--param ...] -o DIR``;
 docs/calibration.md).
 
 A *trial* gives every ``--param`` a value. It runs K seeds of the scene with those values (the

@@ -8,6 +8,7 @@ inserted into it, then one compiled pass over the triangles (``kernels.py``).
 
 Products (the names rules list in ``needs``):
 
+================= ==============================================================================
 ``areas``         Voronoi area of each cell (its true periodic area).
 ``neighbours``    directed edges i -> j between cells sharing a Voronoi edge of non-zero length,
                   with separation vectors r_i - r_j (minimum image across the seam).
@@ -18,6 +19,7 @@ Products (the names rules list in ``needs``):
 ``polygons``      every cell's polygon, counter-clockwise, as a ragged array.
 ``ghost_contact`` whether each cell shares a Voronoi edge with a ghost (the ghost-bordered
                   outermost rows, at the front and behind the wall).
+================= ==============================================================================
 """
 
 from __future__ import annotations

@@ -8,6 +8,7 @@ from typing import ClassVar
 class Rule:
     """A rule is a plugin object: hook implementations plus what it needs.
 
+    ============  ==============================================================================
     ``name``      the name scenes use (``[rules.NAME]``).
     ``Params``    an attrs class of its parameters (see ``cellsheet.scene.param``), or None.
     ``needs``     geometry products it reads (see ``cellsheet.geometry.PRODUCTS``).
@@ -18,6 +19,7 @@ class Rule:
     ``columns``   tissue columns it adds: name -> (shape, dtype, default).
     ``every``     for observers: the cadence in steps (None or 0 = every step; the first and
                   the last state are always observed).
+    ============  ==============================================================================
     """
 
     name: ClassVar[str] = ""

@@ -7,7 +7,7 @@ be used as ``cellsheet.Boundary(height=height)`` / ``cellsheet.Geometry(position
 or, through ``cellsheet.testing.simulation``, as the initial tissue of a ``Simulation``. The
 kinds (``KINDS``):
 
-==================  ==========================================================================
+=================== ==========================================================================
 ``random``          uniform points at sheet density (0.08-0.3 cells/µm²; the reference sheet
                     has 0.14), at least 0.4 µm apart
 ``hex_jittered``    a patch of the hexagonal sheet, Gaussian jitter 1-25 % of the spacing
@@ -21,7 +21,7 @@ kinds (``KINDS``):
 ``seam``            a sheet with a cell exactly on y = 0 and its neighbour just below
                     y = height (the largest float below it), across the seam
 ``sparse``          1, 2 or 3 cells
-==================  ==========================================================================
+=================== ==========================================================================
 
 ``VALID_KINDS`` is every kind but ``duplicate`` (the default of ``positions``).
 
