@@ -129,6 +129,9 @@ def _wait_for_frames(path: Path, n: int, proc, timeout: float = 60.0) -> None:
     raise AssertionError("no frames appeared")
 
 
+@pytest.mark.slow  # ≈ 75 s each; the default suite has the short SIGTERM test below and the
+# SIGKILLs of tests/test_checkpoint_kills.py
+@pytest.mark.subprocess
 @pytest.mark.parametrize("how", ["SIGKILL", "SIGTERM"])
 def test_killed_run_keeps_its_frames_and_resumes(tmp_path, how):
     sets = [a for s in SMALL for a in ("--set", s)]
@@ -154,6 +157,34 @@ def test_killed_run_keeps_its_frames_and_resumes(tmp_path, how):
         assert f["cells/position"].shape[0] >= last
         assert np.isfinite(f["cells/position"][:last]).all()
     subprocess.run(_cli("--resume", str(cut), "-q", "--no-figure"), check=True, timeout=300)
+    assert_same_file(full, cut)
+
+
+@pytest.mark.subprocess
+def test_sigterm_is_one_line_and_the_run_resumes(tmp_path):
+    """The short form of the SIGTERM case above: the run is stopped early, the resume goes a
+    few checkpoints further (``--steps``) and is compared with an uninterrupted run that long."""
+    sets = [a for s in SMALL for a in ("--set", s)]
+    full, cut = tmp_path / "full.h5", tmp_path / "cut.h5"
+    proc = subprocess.Popen(_cli(str(SCENE), *sets, "--steps", "2000", "-o", str(cut), "-q",
+                                 "--no-figure"), stderr=subprocess.PIPE, text=True)
+    _wait_for_frames(cut, 3, proc)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "--resume" in lines[0] and "Traceback" not in err
+    with h5py.File(cut, "r", libver="latest", swmr=True) as f:  # every flushed frame is there
+        n = f["frames/step"].shape[0]
+        assert n >= 3
+        last = int(f["frames/offset"][n - 1] + f["frames/count"][n - 1])
+        assert f["cells/position"].shape[0] >= last
+        assert np.isfinite(f["cells/position"][:last]).all()
+        steps = str(int(f["frames/step"][n - 1]) + 60)  # past the stop and two checkpoints
+    subprocess.run(_cli("--resume", str(cut), "--steps", steps, "-q", "--no-figure"),
+                   check=True, timeout=300)
+    subprocess.run(_cli(str(SCENE), *sets, "--steps", steps, "-o", str(full), "-q",
+                        "--no-figure"), check=True, timeout=300)
     assert_same_file(full, cut)
 
 
