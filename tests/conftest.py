@@ -1,17 +1,23 @@
-"""Shared helpers for the physics and invariant tests.
+"""Shared helpers for the physics and invariant tests, and how the suite is run.
 
 ``make_scene`` / ``make_sim`` build a small Scene through ``cellsheet.scene_from_dict`` (the
 same validation path as a TOML file) with exactly the rules asked for, on a small hexagonal
 sheet (8 x 8 by default).  The geometry helpers compare configurations under the symmetries of
 the periodic strip (minimum image in y).
+
+Running the suite: ``pytest`` distributes the test files over one pytest-xdist worker per core
+(``pytest_cmdline_main`` below), and compiles the numba kernels once, before the workers start
+(``pytest_sessionstart``).
 """
 
 from __future__ import annotations
 
 import os
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, settings
 
 from cellsheet import Boundary, Simulation, Tissue, scene_from_dict
@@ -112,3 +118,68 @@ def tissue_at(positions, **columns) -> Tissue:
         t.add_column(name, value.shape[1:], np.float64, 0.0)
         t[name] = value
     return t
+
+
+# -- how the suite runs ---------------------------------------------------------------------
+@pytest.hookimpl(tryfirst=True)
+def pytest_cmdline_main(config):
+    """Without -n: one xdist worker per core, each taking whole test files.
+
+    Why: most of the suite's time is simulation and figure drawing in one process, and the
+    machines it runs on have 2 cores. The tests are safe to run side by side: every file they
+    write is under pytest's tmp_path (a directory per worker), Dask clusters take free ports
+    (``dashboard_address=":0"``), the subprocesses they start are their own. Whole files per
+    worker (``--dist loadfile``) because many files build an expensive module-scoped fixture
+    (a run, an ensemble, a study) that several of their tests read: split over two workers it
+    would be built twice. Which worker runs a file changes no outcome: no test reads what
+    another file's tests wrote or changed, and the order within a file is kept.
+
+    This is a hook and not ``-n`` in pyproject's addopts so that ``-p no:xdist`` still works
+    (an ``-n`` there is an unknown option without the plugin); ``-n 0`` runs one process, and
+    ``-n N`` / ``--dist`` given on the command line are kept.
+    """
+    opt = config.option
+    if getattr(opt, "numprocesses", 0) is not None:  # -n given, or xdist not loaded
+        return
+    if config.getoption("usepdb", False) or config.getoption("collectonly", False):
+        return
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not on Linux
+        cores = os.cpu_count() or 1
+    if cores < 2:
+        return
+    opt.numprocesses = cores
+    if opt.dist == "no":
+        opt.dist = "loadfile"
+    opt.tx = ["popen"] * cores
+
+
+def pytest_sessionstart(session):
+    """Before xdist starts its workers: compile every numba kernel once into numba's on-disk
+    cache (``cache=True``; the ``__pycache__`` directories beside the sources, also in a fresh
+    clone), so that the workers, the command lines and the Dask workers the tests start load
+    the kernels instead of each compiling them again (≈ 40 s of CPU on a cold cache, ≈ 2 s
+    to load). Only in the process that distributes the tests; a one-process run compiles on
+    first use as before."""
+    config = session.config
+    if hasattr(config, "workerinput") or getattr(config.option, "dist", "no") == "no":
+        return
+    if config.getoption("collectonly", False):
+        return
+    compile_kernels()
+
+
+def compile_kernels() -> None:
+    """A short run of the reference scene with divisions: it calls every compiled kernel of
+    the engine and of the built-in rules with the argument types the suite uses."""
+    import cellsheet
+
+    scene = Path(__file__).resolve().parents[1] / "examples" / "hexanematic.toml"
+    overrides = ["initial.columns=10", "initial.rows=10", "run.steps=60",
+                 "rules.area_gate.R_d=3.0", "rules.division_timer.initial_max=0.5",
+                 "rules.division_timer.mean_cycle=0.5"]
+    try:
+        cellsheet.Simulation(cellsheet.load_scene(scene, overrides)).run()
+    except Exception:  # noqa: BLE001 - the tests that run the engine report it, one by one
+        pass

@@ -117,6 +117,7 @@ def test_pareto_front():
     assert pareto(pts) == [4, 0, 1, 3]
 
 
+@pytest.mark.figures
 def test_cli_writes_the_study(tmp_path, capsys):
     out = tmp_path / "acc"
     code = main(["accuracy", str(SCENE), *[a for s in SMALL for a in ("--set", s)],

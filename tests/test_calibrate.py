@@ -94,6 +94,7 @@ tolerance = {TOLERANCE}
     return result, value, time.perf_counter() - start
 
 
+@pytest.mark.dask
 def test_recovers_a_planted_parameter(recovered):
     result, value, _ = recovered
     best = result.best
@@ -106,6 +107,8 @@ def test_recovers_a_planted_parameter(recovered):
     assert max(t.value for t in result.study.trials) > 25.0
 
 
+@pytest.mark.dask
+@pytest.mark.figures
 def test_outputs(recovered):
     result, value, _ = recovered
     out = result.plan.out
@@ -139,6 +142,7 @@ def test_outputs(recovered):
     assert len([p for p in runs if p.suffix == ".json"]) == 10
 
 
+@pytest.mark.dask
 def test_score_reproduces_a_trials_loss(recovered, capsys):
     """`cellsheet score` with a trial's value given as --set runs what the trial ran (its
     seeds, its horizon) and gets its loss to the last bit."""
@@ -161,6 +165,7 @@ def test_score_reproduces_a_trials_loss(recovered, capsys):
     assert s.loss == best.value and s.values["speed"] == best.user_attrs["targets"]["speed"]
 
 
+@pytest.mark.dask
 def test_score_names_a_failed_run(tmp_path, capsys):
     targets = write(tmp_path / "t.toml", "[targets.speed]\nobservable = 'steady_speed'\n"
                                          "value = 1\ntolerance = 1\n")
@@ -175,6 +180,7 @@ def test_score_names_a_failed_run(tmp_path, capsys):
                                                "seed ") and "numerical instability" in err[0]
 
 
+@pytest.mark.dask
 def test_rerun_with_other_targets_is_refused(recovered, tmp_path):
     result, value, _ = recovered
     other = write(tmp_path / "t.toml", f"[targets.speed]\nobservable = 'steady_speed'\n"
@@ -187,6 +193,7 @@ def test_rerun_with_other_targets_is_refused(recovered, tmp_path):
                   horizon=HORIZON, overrides=SMALL, out=result.plan.out, startup=4, seed=3)
 
 
+@pytest.mark.dask
 def test_more_trials_continue_the_study(recovered, threads):
     """The same command on a finished study runs nothing and keeps its trials."""
     result, _, _ = recovered
@@ -234,6 +241,7 @@ def repro(tmp_path_factory, threads):
     return targets, _study_rows(result)
 
 
+@pytest.mark.dask
 def test_same_study_whatever_the_number_of_workers(repro, tmp_path):
     targets, rows = repro
     assert [r["state"] for r in rows] == ["complete"] * 5
@@ -304,6 +312,8 @@ run_calibration(plan_calibration(**kw), trials, client=Client(c))
 """
 
 
+@pytest.mark.subprocess
+@pytest.mark.dask
 def test_killed_study_resumes_the_same_study(repro, tmp_path, threads):
     """SIGKILL a process running a study once two trials are done; the same call then runs
     only the rest (the trials that were running again, then the new ones), and the study
@@ -320,6 +330,8 @@ def test_killed_study_resumes_the_same_study(repro, tmp_path, threads):
     assert _study_rows(again) == rows
 
 
+@pytest.mark.subprocess
+@pytest.mark.dask
 @pytest.mark.slow
 def test_killed_command_resumes_the_same_study(repro, tmp_path):
     """The same through ``cellsheet calibrate`` on a local cluster of worker processes."""
@@ -341,6 +353,7 @@ def test_killed_command_resumes_the_same_study(repro, tmp_path):
     assert _study_rows(plan, study) == rows
 
 
+@pytest.mark.dask
 def test_failed_trials_are_recorded(tmp_path, threads):
     """A trial whose runs fail (here a time step far too large) is a failed trial with its
     error; it counts towards --trials and is not run again."""

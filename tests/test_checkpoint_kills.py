@@ -23,6 +23,8 @@ import pytest
 
 from cellsheet.cli import main
 
+pytestmark = pytest.mark.subprocess  # every test kills a child process
+
 ROOT = Path(__file__).resolve().parent.parent
 SCENE = ROOT / "examples" / "hexanematic.toml"
 KILLER = ROOT / "tests" / "faults" / "killer.py"

@@ -121,6 +121,7 @@ def assert_one_error_line(code: int, stderr: str, expect: str) -> None:
     assert expect in lines[0], stderr
 
 
+@pytest.mark.subprocess
 @pytest.mark.parametrize("name", list(BAD))
 def test_bad_input_subprocess(subprocess_results, name):
     code, stdout, stderr, d = subprocess_results[name]
@@ -165,6 +166,7 @@ def rule_entry(out: str, name: str) -> str:
     return "\n".join(lines[start:end])
 
 
+@pytest.mark.subprocess
 def test_plugins_subprocess():
     r = subprocess.run(cli_command() + ["plugins"], capture_output=True, text=True, env=env(),
                        timeout=120)
@@ -173,6 +175,7 @@ def test_plugins_subprocess():
     assert BUILTIN_RULES <= listed
 
 
+@pytest.mark.subprocess
 def test_plugins_into_a_closed_pipe_is_not_an_internal_error():
     p = subprocess.Popen(cli_command() + ["plugins"], stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True, env=env())
@@ -199,6 +202,8 @@ def cli_run(tmp_path_factory):
     return r, out
 
 
+@pytest.mark.subprocess
+@pytest.mark.figures
 def test_run_writes_hdf5_and_png(cli_run):
     r, out = cli_run
     assert r.returncode == 0, r.stderr
@@ -213,6 +218,8 @@ def test_run_writes_hdf5_and_png(cli_run):
     assert "20 steps" in r.stdout and str(out) in r.stdout
 
 
+@pytest.mark.subprocess
+@pytest.mark.figures
 def test_existing_output_is_kept_without_overwrite(cli_run, tmp_path):
     _, first = cli_run
     out = tmp_path / "run.h5"
@@ -226,6 +233,8 @@ def test_existing_output_is_kept_without_overwrite(cli_run, tmp_path):
     assert digest(out) == before
 
 
+@pytest.mark.subprocess
+@pytest.mark.figures
 def test_existing_output_is_replaced_with_overwrite(cli_run, tmp_path, capsys, monkeypatch):
     _, first = cli_run
     out = tmp_path / "run.h5"
@@ -242,6 +251,8 @@ def test_existing_output_is_replaced_with_overwrite(cli_run, tmp_path, capsys, m
     assert not out.with_suffix(".png").exists()  # --no-figure
 
 
+@pytest.mark.subprocess
+@pytest.mark.figures
 def test_in_process_overwrite_refusal(cli_run, tmp_path, capsys):
     _, first = cli_run
     out = tmp_path / "keep.h5"

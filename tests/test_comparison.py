@@ -317,6 +317,8 @@ def tiny_ensembles(tmp_path_factory):
     return root
 
 
+@pytest.mark.dask
+@pytest.mark.figures
 def test_figures_write_every_row(tiny_ensembles, tmp_path):
     figdir = tmp_path / "figs"
     assert main(["figures", str(tiny_ensembles / "sweeps"), str(tiny_ensembles / "kappa0"),
@@ -342,6 +344,7 @@ def test_figures_write_every_row(tiny_ensembles, tmp_path):
     assert "scaled by 0.6/100" in md
 
 
+@pytest.mark.dask
 def test_runs_not_done_are_left_out(tiny_ensembles, tmp_path):
     import json
     import shutil

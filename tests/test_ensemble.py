@@ -133,6 +133,7 @@ def reference(cluster, tmp_path_factory):
     return plan
 
 
+@pytest.mark.dask
 def test_ensemble_writes_one_file_per_run_and_an_index(reference):
     plan = reference
     files = sorted(p.name for p in plan.out.glob("*.h5"))
@@ -151,6 +152,7 @@ def test_ensemble_writes_one_file_per_run_and_an_index(reference):
         np.testing.assert_array_equal(a["cells/position"][:64], b["cells/position"][:64])
 
 
+@pytest.mark.dask
 def test_a_run_is_the_run_cellsheet_run_makes_with_its_seed(reference, tmp_path):
     plan = reference
     task = plan.tasks[3]
@@ -164,6 +166,7 @@ def test_a_run_is_the_run_cellsheet_run_makes_with_its_seed(reference, tmp_path)
     assert_same_file(out, plan.path(task))
 
 
+@pytest.mark.dask
 def test_one_or_two_workers_give_identical_files(reference, threads, tmp_path):
     plan = small_plan(tmp_path / "one")
     run_ensemble(plan, client=threads)
@@ -171,6 +174,7 @@ def test_one_or_two_workers_give_identical_files(reference, threads, tmp_path):
         assert_same_file(plan.path(task), reference.path(task))
 
 
+@pytest.mark.dask
 def test_resume_redoes_only_the_missing_run(cluster, reference, tmp_path):
     out = tmp_path / "copy"
     shutil.copytree(reference.out, out)
@@ -192,6 +196,7 @@ def test_resume_redoes_only_the_missing_run(cluster, reference, tmp_path):
     assert again.ran == () and len(again.skipped) == 4
 
 
+@pytest.mark.dask
 def test_partial_files_are_resumed_from_their_checkpoint_or_redone(threads, tmp_path):
     extra = ["output.checkpoint_every=30"]
     full = small_plan(tmp_path / "full", runs=1, sweeps=(), extra=extra)
@@ -220,6 +225,7 @@ def test_partial_files_are_resumed_from_their_checkpoint_or_redone(threads, tmp_
     assert_same_file(plan.path(task), full.path(task))
 
 
+@pytest.mark.dask
 def test_a_directory_of_another_ensemble_is_refused(reference, tmp_path):
     out = tmp_path / "other"
     shutil.copytree(reference.out, out)
@@ -234,6 +240,7 @@ def cli_args(out, *extra):
             "--runs", "2", "--sweep", SWEEP[0], "-o", str(out), *extra]
 
 
+@pytest.mark.dask
 def test_cli_on_an_existing_scheduler(cluster, reference, tmp_path, capsys):
     out = tmp_path / "cli"
     assert main(cli_args(out, "--scheduler", cluster.scheduler.address)) == 0
@@ -250,7 +257,8 @@ def test_cli_on_an_existing_scheduler(cluster, reference, tmp_path, capsys):
     (["--sweep", "rules.area_gate.Rd=1,2"], 2, "did you mean 'R_d'"),
     (["--workers", "0"], 2, "--workers must be >= 1"),
     (["--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], 2, "sizes a local cluster"),
-    (["--set", "run.max_step_fraction=1e-9"], 5, "2 of 2 runs failed"),
+    pytest.param(["--set", "run.max_step_fraction=1e-9"], 5, "2 of 2 runs failed",
+                 marks=pytest.mark.dask),
 ])
 def test_cli_errors_are_one_line(tmp_path, capsys, extra, code, names):
     args = cli_args(tmp_path / "bad", "--runs", "1", "-q", *extra)

@@ -58,6 +58,8 @@ def expected(family: str, conditions: int) -> set[str]:
     return names
 
 
+@pytest.mark.dask
+@pytest.mark.figures
 def test_figures_of_an_ensemble_directory(ensemble_dir, tmp_path, capsys):
     figdir = tmp_path / "figs"
     assert main(["figures", str(ensemble_dir), "-o", str(figdir), *FAST]) == 0
@@ -70,6 +72,8 @@ def test_figures_of_an_ensemble_directory(ensemble_dir, tmp_path, capsys):
         check_image(figdir / name, frames=4 if name.endswith(".gif") else None)
 
 
+@pytest.mark.dask
+@pytest.mark.figures
 def test_figures_of_one_run_file(ensemble_dir, tmp_path):
     figdir = tmp_path / "one"
     # default times (20 ... 100 hr) are all beyond this 0.6 hr run: its last frame is used

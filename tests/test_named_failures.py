@@ -110,6 +110,7 @@ def test_a_latin1_scene_is_named_with_its_line(tmp_path, capsys):
     assert f"{tmp_path / 'l.toml'}:2: not UTF-8 text (byte 0xe9)" in line
 
 
+@pytest.mark.subprocess
 def test_a_device_as_scene_is_refused_without_reading_it(tmp_path):
     # /dev/zero would be read for ever: a subprocess, so that a regression cannot hang the suite
     for argv in (["run", "/dev/zero"], ["run", small_scene(tmp_path, name="p.toml").parent /
@@ -203,6 +204,7 @@ def test_a_structured_or_complex_positions_file_is_named(tmp_path, capsys):
     ("boundary.alpha_radius=1e-6", "key 'boundary.alpha_radius': 1e-06 µm is far below the "
                                    "cells' spacing of 2.86 µm"),
 ])
+@pytest.mark.subprocess
 def test_tiny_ghost_spacing_or_alpha_radius_is_a_scene_error(tmp_path, setting, message):
     # a subprocess: these used to exhaust the memory or crash the process
     out = cli(["run", small_scene(tmp_path), "--set", setting], cwd=tmp_path, timeout=60)
@@ -244,6 +246,7 @@ def test_an_output_directory_that_cannot_be_made_is_named(tmp_path, capsys):
     assert f"cannot create the directory of {tmp_path / 'f' / 'o.h5'}: " in line
 
 
+@pytest.mark.subprocess
 @pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs /dev/full")
 def test_a_full_standard_output_after_a_complete_run_is_one_line(tmp_path):
     with open("/dev/full", "w") as full:
@@ -504,6 +507,7 @@ def test_an_observer_setup_or_advance_that_raises_is_named(base):
         Simulation(scene, rules=[FailingAdvance()]).run(4)
 
 
+@pytest.mark.subprocess
 def test_a_failing_rule_through_the_cli_names_its_distribution(tmp_path):
     site = fake_distribution(tmp_path / "site", "nf-broken-rules", "nf_broken_rules", """
         class Raises(Rule):

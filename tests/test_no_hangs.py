@@ -23,6 +23,8 @@ import pytest
 
 from small_scene import SCENE
 
+pytestmark = pytest.mark.subprocess  # every test runs the command line in a child process
+
 TIMEOUT = 45  # s; each case takes a few (most of it the start-up of Python and numba)
 
 

@@ -70,6 +70,7 @@ def hold_lock(path: Path):
 
 
 # -- one writer per file -----------------------------------------------------------------------
+@pytest.mark.subprocess
 def test_a_second_writer_overwrite_or_resume_of_a_live_file_is_refused(tmp_path):
     out = tmp_path / "run.h5"
     assert main(["run", *ARGS, "--steps", "20", "-o", str(out)]) == 0
@@ -93,6 +94,7 @@ def test_a_second_writer_overwrite_or_resume_of_a_live_file_is_refused(tmp_path)
     assert not lock_path(out).exists()
 
 
+@pytest.mark.subprocess
 def test_two_runs_on_one_output_at_once(tmp_path):
     out = tmp_path / "run.h5"
     first = subprocess.Popen([sys.executable, "-m", "cellsheet.cli", "run", *ARGS, "--steps",
@@ -113,6 +115,7 @@ def test_two_runs_on_one_output_at_once(tmp_path):
         assert f["frames/step"][-1] == 2000
 
 
+@pytest.mark.subprocess
 def test_the_lock_names_its_holder_and_goes_with_it(tmp_path):
     out = tmp_path / "x.h5"
     lock = FileLock(out).acquire()
@@ -131,6 +134,7 @@ def _limit(nbytes):
     return pre
 
 
+@pytest.mark.subprocess
 @pytest.mark.parametrize("blind", [False, True], ids=["checked", "write_fails"])
 def test_a_full_disk_is_one_line_and_the_run_resumes(tmp_path, full, blind):
     """RLIMIT_FSIZE: the writer stops before the write that would not fit (checked), or the
@@ -154,6 +158,7 @@ def test_a_full_disk_is_one_line_and_the_run_resumes(tmp_path, full, blind):
 
 
 # -- mistakes that must not lose data --------------------------------------------------------
+@pytest.mark.subprocess
 def test_the_figure_never_replaces_the_output(tmp_path):
     from cellsheet.io.hdf5 import figure_path
 
@@ -164,11 +169,13 @@ def test_the_figure_never_replaces_the_output(tmp_path):
     assert not (tmp_path / "run.png").exists()
 
 
+@pytest.mark.subprocess
 def test_an_empty_output_path_is_an_error(tmp_path):
     p = cli(*ARGS, "--steps", "5", "-o", "")
     assert p.returncode == 2 and "empty" in one_line(p.stderr)
 
 
+@pytest.mark.subprocess
 def test_resume_steps_below_the_stored_frames_or_negative_are_refused(tmp_path):
     out = tmp_path / "run.h5"
     assert main(["run", *ARGS, "--steps", "60", "-o", str(out)]) == 0
@@ -180,6 +187,8 @@ def test_resume_steps_below_the_stored_frames_or_negative_are_refused(tmp_path):
     assert main(["run", "--resume", str(out), "--steps", "80", "-q", "--no-figure"]) == 0
 
 
+@pytest.mark.subprocess
+@pytest.mark.dask
 def test_an_ensemble_never_replaces_a_file_it_did_not_write(tmp_path):
     d = tmp_path / "ens"
     d.mkdir()

@@ -215,6 +215,7 @@ class Peeker(Rule):
             self.other_process = (sim.step_index, json.loads(r.stdout))
 
 
+@pytest.mark.subprocess
 def test_frames_are_flushed_and_readable_mid_run(tmp_path):
     path = tmp_path / "live.h5"
     peeker = Peeker(path, at_step=12)

@@ -242,6 +242,7 @@ def test_ids_survive_removal():
 
 
 # -- examples/custom_rule.py ------------------------------------------------------------------
+@pytest.mark.subprocess
 def test_custom_rule_example_runs_and_biases_migration(tmp_path):
     script = ROOT / "examples" / "custom_rule.py"
     r = subprocess.run([sys.executable, str(script)], cwd=tmp_path, capture_output=True,

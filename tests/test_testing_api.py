@@ -204,6 +204,7 @@ def test_simulation_starts_from_the_given_positions():
     np.testing.assert_array_equal(sim.tissue.position, pts)
 
 
+@pytest.mark.subprocess
 def test_invariants_work_without_hypothesis():
     """hypothesis is only in the [test] extra: the invariant checks import without it, the
     strategies say what to install."""
