@@ -141,6 +141,8 @@ def pytest_cmdline_main(config):
     opt = config.option
     if getattr(opt, "numprocesses", 0) is not None:  # -n given, or xdist not loaded
         return
+    if hasattr(config, "workerinput") or "PYTEST_XDIST_WORKER" in os.environ:
+        return  # a worker (xdist sets its -n to None): it runs tests, it starts no workers
     if config.getoption("usepdb", False) or config.getoption("collectonly", False):
         return
     try:
