@@ -157,6 +157,8 @@ def pytest_cmdline_main(config):
     opt.tx = ["popen"] * cores
 
 
+@pytest.hookimpl(trylast=True)  # after the terminal reporter starts its clock (so the time
+# it reports includes this), before xdist starts the workers (also trylast, registered earlier)
 def pytest_sessionstart(session):
     """Before xdist starts its workers: compile every numba kernel once into numba's on-disk
     cache (``cache=True``; the ``__pycache__`` directories beside the sources, also in a fresh

@@ -117,7 +117,7 @@ def test_a_device_as_scene_is_refused_without_reading_it(tmp_path):
                                         "z.toml"]):
         if argv[1] != "/dev/zero":
             Path(argv[1]).write_text('extends = "/dev/zero"\n')
-        out = cli(argv, cwd=tmp_path, timeout=30)
+        out = cli(argv, cwd=tmp_path)  # the 60 s watchdog (30 s ran out on a loaded machine)
         assert out.returncode == 2, out.stderr
         assert out.stderr.strip().endswith("/dev/zero is not a regular file; give a TOML "
                                            "scene file"), out.stderr
