@@ -157,15 +157,15 @@ def pytest_cmdline_main(config):
     opt.tx = ["popen"] * cores
 
 
-@pytest.hookimpl(trylast=True)  # after the terminal reporter starts its clock (so the time
-# it reports includes this), before xdist starts the workers (also trylast, registered earlier)
 def pytest_sessionstart(session):
     """Before xdist starts its workers: compile every numba kernel once into numba's on-disk
     cache (``cache=True``; the ``__pycache__`` directories beside the sources, also in a fresh
     clone), so that the workers, the command lines and the Dask workers the tests start load
     the kernels instead of each compiling them again (≈ 40 s of CPU on a cold cache, ≈ 2 s
     to load). Only in the process that distributes the tests; a one-process run compiles on
-    first use as before."""
+    first use as before. (This runs before xdist's own sessionstart, which starts the workers,
+    and before pytest's clock starts: the time pytest reports leaves it out, the wall time of
+    the command does not.)"""
     config = session.config
     if hasattr(config, "workerinput") or getattr(config.option, "dist", "no") == "no":
         return
