@@ -104,6 +104,8 @@ def _parser() -> argparse.ArgumentParser:
     fig.add_argument("--compare", nargs=2, metavar=("FIGDIR2", "LABELS"),
                      help="also write results_table_compare.md: this table beside FIGDIR2's, "
                           "LABELS = 'this,other' (e.g. 'dt = 0.01 hr,dt = 0.005 hr')")
+    fig.add_argument("--table-only", action="store_true",
+                     help="write only the results table (results_table.md and .csv), no figure")
     fig.add_argument("-q", "--quiet", action="store_true", help="do not list the files written")
 
     acc = sub.add_parser("accuracy", help="error and cost (time) of every numerical knob "
@@ -435,7 +437,7 @@ def _figures(args) -> int:
     written = make_figures(args.inputs, args.output,
                            times=_times(args.times, PROFILE_TIMES),
                            map_times=_times(args.map_times, MAP_TIMES),
-                           movie_frames=args.movie_frames)
+                           movie_frames=args.movie_frames, table_only=args.table_only)
     if args.compare:
         from .analysis.comparison import write_side_by_side
 

@@ -597,8 +597,9 @@ def movie(cond: Condition, out: Path, max_frames: int) -> Path | None:
 
 # -- everything ----------------------------------------------------------------------------
 def make_figures(inputs, figdir, *, times=PROFILE_TIMES, map_times=MAP_TIMES,
-                 movie_frames: int = 60) -> list[Path]:
-    """Write every figure of every input; returns the files written."""
+                 movie_frames: int = 60, table_only: bool = False) -> list[Path]:
+    """Write every figure of every input and the results table; returns the files written.
+    ``table_only``: the table alone (the same table: it reads no figure and no map)."""
     figdir = Path(figdir)
     try:  # before any input is read: a figure directory that cannot be made fails at once
         figdir.mkdir(parents=True, exist_ok=True)
@@ -613,10 +614,13 @@ def make_figures(inputs, figdir, *, times=PROFILE_TIMES, map_times=MAP_TIMES,
         out = figdir / fam.name
         per_cond = {}
         for c in fam.conditions:
-            runs = [load_run(f, times=times, map_times=map_times, with_maps=(k == 0))
+            runs = [load_run(f, times=times, map_times=map_times,
+                             with_maps=(k == 0 and not table_only))
                     for k, f in enumerate(c.files)]
             per_cond[c.index] = runs
             data[(fam.name, c.index)] = runs
+            if table_only:
+                continue
             rep = runs[0]
             for fn in (fig2_tessellations, fig3_fields, fig4_polarity_maps, fig5_defect_maps):
                 p = fn(c, rep, out)
@@ -631,10 +635,12 @@ def make_figures(inputs, figdir, *, times=PROFILE_TIMES, map_times=MAP_TIMES,
                 p = movie(c, out, movie_frames)
                 if p is not None:
                     written.append(p)
+        if table_only:
+            continue
         written.append(fig2_profiles(fam, per_cond, out))
         written.append(fig3_series(fam, per_cond, out))
         written.append(fig5_profiles(fam, per_cond, out))
-    pairs = kappa_pairs(families)
+    pairs = [] if table_only else kappa_pairs(families)
     for k, (zero, full) in enumerate(pairs):
         name = "kappa0_vs_full.png" if len(pairs) == 1 else f"kappa0_vs_full_{k}.png"
         written.append(fig_kappa0(zero, full, data, figdir, name))

@@ -95,12 +95,21 @@ def make_case(base: Path, name: str) -> tuple[Path, list[str]]:
     return d, argv + ["-o", str(d / "out.h5"), "--no-figure"]
 
 
+# The cases also run as real processes (through both entry points): one of each kind of
+# source of the message (scene TOML, its syntax, a positions file, --set, a missing file).
+# test_bad_input_in_process runs every case, on the same code path, without the ≈1.5 s of
+# interpreter and numba start-up each process costs.
+IN_SUBPROCESS = ("unknown_key", "malformed_toml", "malformed_csv", "bad_set_value",
+                 "missing_scene", "extends_cycle")
+
+
 @pytest.fixture(scope="module")
 def subprocess_results(tmp_path_factory):
-    """Every bad case run as a subprocess, all started at once (they are independent)."""
+    """The IN_SUBPROCESS cases run as subprocesses, all started at once (they are
+    independent)."""
     base = tmp_path_factory.mktemp("cli_bad")
     procs = {}
-    for i, name in enumerate(BAD):
+    for i, name in enumerate(IN_SUBPROCESS):
         d, argv = make_case(base, name)
         procs[name] = (d, subprocess.Popen(cli_command(i) + argv, cwd=d, env=env(),
                                            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -122,7 +131,7 @@ def assert_one_error_line(code: int, stderr: str, expect: str) -> None:
 
 
 @pytest.mark.subprocess
-@pytest.mark.parametrize("name", list(BAD))
+@pytest.mark.parametrize("name", IN_SUBPROCESS)
 def test_bad_input_subprocess(subprocess_results, name):
     code, stdout, stderr, d = subprocess_results[name]
     assert_one_error_line(code, stderr, BAD[name][2])

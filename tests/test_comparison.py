@@ -334,12 +334,14 @@ def tiny_ensembles(tmp_path_factory):
 
 
 @pytest.mark.dask
-@pytest.mark.figures
 def test_figures_write_every_row(tiny_ensembles, tmp_path):
+    # the table alone: the figures of an ensemble directory are test_figures.py's
     figdir = tmp_path / "figs"
     assert main(["figures", str(tiny_ensembles / "sweeps"), str(tiny_ensembles / "kappa0"),
                  "-o", str(figdir), "--times", "0.2,0.4,0.6", "--map-times", "0.6",
-                 "--movie-frames", "0", "-q"]) == 0
+                 "--table-only", "-q"]) == 0
+    assert sorted(p.name for p in figdir.iterdir()) == ["results_table.csv",
+                                                       "results_table.md"]
     with open(figdir / "results_table.csv", newline="", encoding="utf-8") as fh:
         got = {g["key"]: g for g in csv.DictReader(fh)}
     assert list(got) == list(PAPER)

@@ -70,6 +70,13 @@ def test_figures_of_an_ensemble_directory(ensemble_dir, tmp_path, capsys):
     assert written == want and listed == want
     for name in written - TABLE:
         check_image(figdir / name, frames=4 if name.endswith(".gif") else None)
+    # --table-only writes the same table and nothing else
+    alone = tmp_path / "table"
+    assert main(["figures", str(ensemble_dir), "-o", str(alone), *FAST, "--table-only",
+                 "-q"]) == 0
+    assert {p.name for p in alone.iterdir()} == TABLE
+    for name in TABLE:
+        assert (alone / name).read_bytes() == (figdir / name).read_bytes(), name
 
 
 @pytest.mark.dask

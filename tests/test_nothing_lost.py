@@ -55,7 +55,8 @@ def same_file(a: Path, b: Path) -> bool:
 @pytest.fixture(scope="module")
 def full(tmp_path_factory):
     path = tmp_path_factory.mktemp("full") / "full.h5"
-    assert main(["run", *ARGS, "--steps", "1500", "-o", str(path)]) == 0
+    # 800 steps: the file grows to 2.8 MB, well past the 1.6 MB limit of the full-disk runs
+    assert main(["run", *ARGS, "--steps", "800", "-o", str(path)]) == 0
     return path
 
 
@@ -108,11 +109,18 @@ def test_two_runs_on_one_output_at_once(tmp_path):
         assert f"pid {first.pid}" in one_line(second.stderr)
         again = cli("--resume", str(out))
         assert again.returncode == 4 and "being written by" in one_line(again.stderr)
+        assert first.poll() is None  # still writing: both were refused while it ran
     finally:
+        # no need to wait for its 2000 steps: stopped, it ends as any interrupted run
+        first.send_signal(signal.SIGTERM)
         first.wait(timeout=300)
-    assert first.returncode == 0
+    assert first.returncode == 130, first.stderr.read()
+    # the first writer was not disturbed: its file is closed, whole and resumable
     with h5py.File(out, "r") as f:
-        assert f["frames/step"][-1] == 2000
+        steps = f["frames/step"][:]
+        assert len(steps) >= 1 and np.all(np.diff(steps) > 0)
+        assert np.isfinite(f["cells/position"][...]).all()
+    assert not lock_path(out).exists()
 
 
 @pytest.mark.subprocess
@@ -143,7 +151,7 @@ def test_a_full_disk_is_one_line_and_the_run_resumes(tmp_path, full, blind):
     readable, and --resume finishes the run bit-identically once the limit is gone."""
     out = tmp_path / "run.h5"
     script = ROOT / "tests" / "faults" / "blind_space_check.py" if blind else None
-    p = cli(*ARGS, "--steps", "1500", "-o", str(out), preexec_fn=_limit(1_600_000),
+    p = cli(*ARGS, "--steps", "800", "-o", str(out), preexec_fn=_limit(1_600_000),
             script=script)
     assert p.returncode == 4, p.stderr
     line = one_line(p.stderr)
@@ -155,7 +163,7 @@ def test_a_full_disk_is_one_line_and_the_run_resumes(tmp_path, full, blind):
     assert left_open(out) == blind and ("cellsheet recover" in line) == blind
     with h5py.File(out, "r", libver="latest", swmr=True) as f:
         steps = f["frames/step"][:]
-        assert 0 < steps[-1] < 1500
+        assert 0 < steps[-1] < 800
         last = int(f["frames/offset"][-1] + f["frames/count"][-1])
         assert np.isfinite(f["cells/position"][:last]).all()
     assert main(["run", "--resume", str(out), "-q", "--no-figure"]) == 0

@@ -15,7 +15,6 @@ try:  # pragma: no cover - exercised implicitly by whichever is installed
 except ImportError:  # pragma: no cover
     _triangle = None
 
-from scipy.spatial import Delaunay as _QhullDelaunay
 
 from .delaunay_kernels import collinear, refresh_circumcentres
 
@@ -38,7 +37,9 @@ def delaunay_adjacency(points: np.ndarray, backend: str = "auto"
         tris = out["triangles"].astype(np.int64)
         nbr = out["neighbors"].astype(np.int64)
     else:
-        from scipy.spatial import QhullError
+        # imported here: scipy.spatial is half of cellsheet's import time, and only this
+        # backend needs it
+        from scipy.spatial import Delaunay as _QhullDelaunay, QhullError
 
         try:
             d = _QhullDelaunay(points, qhull_options="Qbb Qc Qz Q12")
