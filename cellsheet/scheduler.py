@@ -5,14 +5,13 @@ from __future__ import annotations
 
 import time as _time
 from collections import defaultdict
-from pathlib import Path
 from typing import Iterable
 
 import attrs
 import numpy as np
 
 from .boundary import Boundary
-from .errors import (CellsheetError, InitialConditionError, Interrupted,
+from .errors import (CellsheetError, Interrupted,
                      NumericalInstabilityError, PluginError, RuleError, SceneError)
 from .geometry import Geometry
 from .geometry.tracking import MeshTracker
