@@ -75,13 +75,13 @@ def refuse_wrappers(pm, rule, name: str) -> None:
 @attrs.frozen
 class Call:
     """One pluggy call: ``hook`` over ``impls`` (a single rule's for per-rule hooks).
-    ``rule`` names the rule (per-rule calls), ``label`` the rules a profile charges."""
+    ``rule`` names the rule an error is charged to: the rule of a per-rule call, the one
+    provider of a whole call (None with several: the traceback tells)."""
 
     hook: str
     impls: tuple
     firstresult: bool
     rule: str | None
-    label: str
     plugin: object = None  # the rule object (per-rule calls)
 
 
@@ -109,7 +109,8 @@ class RunPlan:
         return bool(self.motility_readers)
 
 
-def _needs(rules) -> frozenset:
+def needs_of(rules) -> frozenset:
+    """The union of the geometry products ``rules`` declare they need."""
     out: set = set()
     for rule in rules:
         out |= set(getattr(rule, "needs", ()))
@@ -125,32 +126,32 @@ def check_needs(rule, name: str) -> None:
 
 def make_plan(pm, caller_reads: frozenset = frozenset()) -> RunPlan:
     """The plan of the rules registered in ``pm`` (``caller_reads``: ``sim.reads``)."""
+    impls = {hook: impls_in_call_order(pm, hook) for hook in PER_RULE + WHOLE}
     calls = {}
-    for hook in PER_RULE + WHOLE:
-        impls = impls_in_call_order(pm, hook)
+    for hook, found in impls.items():
         if hook in PER_RULE:
-            calls[hook] = tuple(Call(hook, (i,), hook in FIRSTRESULT, i.plugin_name,
-                                     i.plugin_name, i.plugin) for i in impls)
-        elif impls:
-            names = [i.plugin_name for i in impls if not (i.wrapper or i.hookwrapper)]
-            calls[hook] = (Call(hook, tuple(reversed(impls)), hook in FIRSTRESULT,
-                                names[0] if len(names) == 1 else None, "+".join(names)),)
+            calls[hook] = tuple(Call(hook, (i,), hook in FIRSTRESULT, i.plugin_name, i.plugin)
+                                for i in found)
+        elif found:
+            names = [i.plugin_name for i in found if not (i.wrapper or i.hookwrapper)]
+            calls[hook] = (Call(hook, tuple(reversed(found)), hook in FIRSTRESULT,
+                                names[0] if len(names) == 1 else None),)
         else:
             calls[hook] = ()
 
     def rules_of(hook):
-        return [pm.get_plugin(i.plugin_name) for i in impls_in_call_order(pm, hook)]
+        return [i.plugin for i in impls[hook]]
 
     readers: list[str] = []
     for hook in MOTILITY_CONSUMERS:
-        for impl in impls_in_call_order(pm, hook):
+        for impl in impls[hook]:
             if impl.plugin_name not in readers and may_read(impl.plugin, "motility"):
                 readers.append(impl.plugin_name)
     if "motility" in caller_reads:
         readers.append("sim.reads")
     drift_hooks = ["cellsheet_velocity_drift"] + (["cellsheet_motility_drift"] if readers
                                                   else [])
-    step_needs = _needs(r for h in drift_hooks for r in rules_of(h))
+    step_needs = needs_of(r for h in drift_hooks for r in rules_of(h))
 
     has_gate = bool(calls["cellsheet_division_gate"])
     dividing = has_gate or bool(calls["cellsheet_division_place"])
@@ -162,13 +163,13 @@ def make_plan(pm, caller_reads: frozenset = frozenset()) -> RunPlan:
     # costs nothing here and the geometry gates (few cells are large enough) go first.
     gates = []
     for call in calls["cellsheet_division_gate"]:
-        needs = _needs([call.plugin])
+        needs = needs_of([call.plugin])
         gates.append(Gate(call, needs, bool(needs) or "geometry" in call.impls[0].argnames))
     geometry_free = bool(step_needs)
     gates.sort(key=lambda g: g.wants_geometry != geometry_free)
     return RunPlan(
         calls=calls, motility_readers=tuple(readers), step_needs=step_needs,
-        place_needs=_needs(rules_of("cellsheet_division_place")),
+        place_needs=needs_of(rules_of("cellsheet_division_place")),
         dm_optional=all(bool(getattr(r, "motility_optional", False))
                         for r in rules_of("cellsheet_integrate")),
         dividing=dividing, gates=tuple(gates))

@@ -21,7 +21,7 @@ from .hooks.manager import (available_rules, check_contracts, check_pending, mak
                             providers, register, resolve, rule_origin, rule_version)
 from .initial import initial_positions, restore_initial_state
 from . import profiling as _profiling
-from .plan import (MOTILITY_CONSUMERS, PER_RULE, RunPlan, check_needs, make_plan,
+from .plan import (MOTILITY_CONSUMERS, PER_RULE, RunPlan, check_needs, make_plan, needs_of,
                    refuse_wrappers)
 from .scene import Scene
 from .tissue import Tissue
@@ -205,11 +205,9 @@ class Simulation:
             self._geometry_version = self.tissue.version
         return self._geometry
 
-    def needs(self, phase_rules) -> set[str]:
-        out = set()
-        for rule in phase_rules:
-            out |= set(getattr(rule, "needs", ()))
-        return out
+    def needs(self, phase_rules) -> frozenset:
+        """The geometry products ``phase_rules`` need (``cellsheet.plan.needs_of``)."""
+        return needs_of(phase_rules)
 
     def _sync_area(self, geo: Geometry) -> None:
         if "areas" in geo.__dict__:
