@@ -88,7 +88,6 @@ class Knob:
     settings: Callable
 
 
-
 def integrator_orders(registry=None) -> dict[str, dict]:
     """The installed integrator rules that declare their orders of convergence (the class
     attribute ``orders = {"deterministic": p, "stochastic": q}``), name -> orders. The study
@@ -106,20 +105,6 @@ def reference_integrator(orders: dict[str, dict]) -> str:
     """The integrator of the highest deterministic order (the first by name on a tie): the
     fine reference runs use it."""
     return max(sorted(orders), key=lambda n: orders[n].get("deterministic", 0.0))
-
-
-def __getattr__(name: str):
-    # INTEGRATORS, THEORETICAL_ORDER (deterministic) and REFERENCE_INTEGRATOR, read from the
-    # installed integrators when first asked for
-    if name in ("INTEGRATORS", "THEORETICAL_ORDER", "REFERENCE_INTEGRATOR"):
-        orders = integrator_orders()
-        values = {"INTEGRATORS": tuple(orders),
-                  "THEORETICAL_ORDER": {k: v.get("deterministic", math.nan)
-                                        for k, v in orders.items()},
-                  "REFERENCE_INTEGRATOR": reference_integrator(orders)}
-        globals().update(values)
-        return values[name]
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def _integrators() -> tuple[str, ...]:

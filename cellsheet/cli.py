@@ -458,8 +458,8 @@ def _figures(args) -> int:
 
 
 def _accuracy(args) -> int:
-    from .accuracy import (DEFAULT_HORIZON, DEFAULT_RUNS, INTEGRATORS, parse_knobs, plan_study,
-                           run_study, write_outputs)
+    from .accuracy import (DEFAULT_HORIZON, DEFAULT_RUNS, integrator_orders, parse_knobs,
+                           plan_study, run_study, write_outputs)
     from .errors import SceneError
 
     if not args.output:
@@ -469,13 +469,14 @@ def _accuracy(args) -> int:
                       runs=DEFAULT_RUNS if args.runs is None else args.runs,
                       knobs=parse_knobs(args.knobs) if args.knobs else None)
     study = run_study(plan, quiet=args.quiet)
+    integrators = list(integrator_orders())
     written = write_outputs(study, args.output)
     if not args.quiet:
-        for name in INTEGRATORS:
+        for name in integrators:
             o = study.orders.get(name)
             if o:
                 print(f"{name}: fitted order {o['fitted']:.2f} (theory {o['theoretical']:g})")
-        for name in INTEGRATORS:
+        for name in integrators:
             rec = study.recommendation.get(f"dt, {name}")
             if rec:
                 print(f"{name}: largest dt inside the ensemble spread {rec['dt']:g} hr, "

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cellsheet.accuracy import (CSV_COLUMNS, THEORETICAL_ORDER, parse_knobs, pareto, plan_study,
+from cellsheet.accuracy import (CSV_COLUMNS, integrator_orders, parse_knobs, pareto, plan_study,
                                 run_study, weak_error, write_outputs)
 from cellsheet.cli import main
 from cellsheet.errors import SceneError
@@ -36,7 +36,8 @@ def study(tmp_path_factory):
 def test_fitted_deterministic_order_is_the_theoretical_one(study, integrator):
     s, _ = study
     order = s.orders[integrator]
-    assert abs(order["fitted"] - THEORETICAL_ORDER[integrator]) < 0.25, order
+    theory = integrator_orders()[integrator]["deterministic"]  # what the rule declares
+    assert abs(order["fitted"] - theory) < 0.25, order
     assert order["dts"] == [0.0025, 0.005, 0.01, 0.02]
     errors = order["errors"]
     assert all(0 < a < b for a, b in zip(errors, errors[1:]))  # smaller dt, smaller error
