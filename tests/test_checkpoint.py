@@ -130,6 +130,18 @@ def _wait_for_frames(path: Path, n: int, proc, timeout: float = 60.0) -> None:
     raise AssertionError("no frames appeared")
 
 
+def _flushed_frames(path: Path, at_least: int) -> int:
+    """Every flushed frame of a stopped run is there (at least ``at_least``) and finite;
+    returns the step of the last one."""
+    with h5py.File(path, "r", libver="latest", swmr=True) as f:
+        n = f["frames/step"].shape[0]
+        assert n >= at_least
+        last = int(f["frames/offset"][n - 1] + f["frames/count"][n - 1])
+        assert f["cells/position"].shape[0] >= last
+        assert np.isfinite(f["cells/position"][:last]).all()
+        return int(f["frames/step"][n - 1])
+
+
 @pytest.mark.slow  # ≈ 75 s each; the default suite has the short SIGTERM test below and the
 # SIGKILLs of tests/test_checkpoint_kills.py
 @pytest.mark.subprocess
@@ -151,12 +163,7 @@ def test_killed_run_keeps_its_frames_and_resumes(tmp_path, how):
         assert proc.returncode == 130
         lines = err.strip().splitlines()
         assert len(lines) == 1 and "--resume" in lines[0] and "Traceback" not in err
-    with h5py.File(cut, "r", libver="latest", swmr=True) as f:  # every flushed frame is there
-        n = f["frames/step"].shape[0]
-        assert n >= 8
-        last = int(f["frames/offset"][n - 1] + f["frames/count"][n - 1])
-        assert f["cells/position"].shape[0] >= last
-        assert np.isfinite(f["cells/position"][:last]).all()
+    _flushed_frames(cut, 8)
     subprocess.run(_cli("--resume", str(cut), "-q", "--no-figure"), check=True, timeout=300)
     assert_same_file(full, cut)
 
@@ -175,13 +182,7 @@ def test_sigterm_is_one_line_and_the_run_resumes(tmp_path):
     assert proc.returncode == 130
     lines = err.strip().splitlines()
     assert len(lines) == 1 and "--resume" in lines[0] and "Traceback" not in err
-    with h5py.File(cut, "r", libver="latest", swmr=True) as f:  # every flushed frame is there
-        n = f["frames/step"].shape[0]
-        assert n >= 3
-        last = int(f["frames/offset"][n - 1] + f["frames/count"][n - 1])
-        assert f["cells/position"].shape[0] >= last
-        assert np.isfinite(f["cells/position"][:last]).all()
-        steps = str(int(f["frames/step"][n - 1]) + 60)  # past the stop and two checkpoints
+    steps = str(_flushed_frames(cut, 3) + 60)  # past the stop and two checkpoints
     subprocess.run(_cli("--resume", str(cut), "--steps", steps, "-q", "--no-figure"),
                    check=True, timeout=300)
     subprocess.run(_cli(str(SCENE), *sets, "--steps", steps, "-o", str(full), "-q",

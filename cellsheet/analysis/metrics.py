@@ -501,6 +501,15 @@ class TableData:
     def stats(self, cond, key) -> tuple[float, float, int]:
         return stats(m[key] for m in self.values[cond.name])
 
+    def on_reference(self, keys):
+        """(the reference condition, None) when its runs measured every one of ``keys``;
+        else (it or None, the ``Measured`` that says why not: no condition, or the gap)."""
+        ref = self.reference
+        if ref is None:
+            return None, Measured(missing="no condition")
+        why = self.gap([ref], keys)
+        return ref, (Measured(condition=ref.title, missing=why) if why else None)
+
     def gap(self, conds, keys) -> str:
         """"not measured (reason)" when a run of one of ``conds`` lacks one of ``keys``."""
         for c in conds:
@@ -583,13 +592,9 @@ class OnReference:
     detail: object = None
 
     def __call__(self, data: TableData) -> Measured:
-        ref = data.reference
-        if ref is None:
-            return Measured(missing="no condition")
-        keys = (self.key, *(k for _, k in self.judged))
-        why = data.gap([ref], keys)
-        if why:
-            return Measured(condition=ref.title, missing=why)
+        ref, missing = data.on_reference((self.key, *(k for _, k in self.judged)))
+        if missing is not None:
+            return missing
         mean, std, n = data.stats(ref, self.key)
         return Measured(mean, std, n, ref.title,
                         self.detail(data, ref) if self.detail is not None else "",
@@ -653,12 +658,9 @@ class HexaticFall:
     also reads the ensemble-mean profile (``judged["profile"]``)."""
 
     def __call__(self, data: TableData) -> Measured:
-        ref = data.reference
-        if ref is None:
-            return Measured(missing="no condition")
-        why = data.gap([ref], ["hexatic_drop", "hexatic_profile"])
-        if why:
-            return Measured(condition=ref.title, missing=why)
+        ref, missing = data.on_reference(["hexatic_drop", "hexatic_profile"])
+        if missing is not None:
+            return missing
         prof = data.mean_profile(ref, "hexatic_profile")
         mean, std, n = data.stats(ref, "hexatic_drop")
         det = (f"front bin lowest of bins 1–9: {'yes' if front_is_lowest(prof) else 'no'}"
@@ -672,12 +674,9 @@ class DivisionPeak:
     criterion reads the peak of the ensemble-mean rate and the boundary-layer start."""
 
     def __call__(self, data: TableData) -> Measured:
-        ref = data.reference
-        if ref is None:
-            return Measured(missing="no condition")
-        why = data.gap([ref], ["division_peak", "boundary_layer"])
-        if why:
-            return Measured(condition=ref.title, missing=why)
+        ref, missing = data.on_reference(["division_peak", "boundary_layer"])
+        if missing is not None:
+            return missing
         mean, std, n = data.stats(ref, "division_peak")
         bl = data.stats(ref, "boundary_layer")[0]
         rate = data.mean_profile(ref, "births_rate")
