@@ -48,7 +48,8 @@ def timed(call, profile: dict):
                                           for i in call.impls))
 
 
-def report(profile: dict, rules, pm, motility_readers, steps: int | None = None) -> str:
+def report(profile: dict, rules, pm, motility_readers, steps: int | None = None,
+           adaptive: dict | None = None) -> str:
     """``profile`` as two tables: seconds per phase (with its share and, given ``steps``,
     ms per step), then seconds per rule and hook for every hook of every rule a step calls
     ("not called" for those it never did; per-rule times exist only while profiling)."""
@@ -76,4 +77,22 @@ def report(profile: dict, rules, pm, motility_readers, steps: int | None = None)
     lines.append("motility: " + (f"integrated (read by {', '.join(motility_readers)})"
                                  if motility_readers else
                                  "not integrated (no rule or observer reads it)"))
+    if adaptive:
+        lines.append(adaptive_summary(**adaptive))
     return "\n".join(lines)
+
+
+def adaptive_summary(dt, error, rejected, taken, rejections, limit) -> str:
+    """Three lines on a tolerance run's steps (``sim.step_stats`` and its counters)."""
+    import numpy as np
+
+    if not taken:
+        return "adaptive steps: none taken yet"
+    dt, error = np.asarray(dt, dtype=float), np.asarray(error, dtype=float)
+    q = np.percentile(dt, [0, 50, 100]) if len(dt) else [np.nan] * 3
+    cap = "" if limit is None else f"; stability limit {limit[0]:.4g} hr ({limit[1]})"
+    return (f"adaptive steps: {taken} accepted, {rejections} rejected "
+            f"({100 * rejections / max(taken + rejections, 1):.1f} % of attempts)\n"
+            f"  dt (hr): min {q[0]:.4g}, median {q[1]:.4g}, max {q[2]:.4g}{cap}\n"
+            f"  scaled error of accepted steps: median {np.median(error):.3g}, "
+            f"max {error.max():.3g}")

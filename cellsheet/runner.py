@@ -105,11 +105,26 @@ def prepare_run(scene, *, output=None, overwrite: bool = False, rules: Iterable 
         obs = [writer, ckpt] + obs
     try:
         sim = Simulation(scene, rules=rules, observers=obs, seed=seed, registry=registry)
+        _set_stability_limit(sim, registry, rules)
     except BaseException:
         if writer is not None:
             writer.release()
         raise
     return Run(sim, writer, ckpt)
+
+
+def _set_stability_limit(sim, registry=None, rules=()) -> None:
+    """An adaptive run's step bound from the scene check (``stability_cap``); a scene the
+    check cannot analyse runs without it (its error estimate still bounds the step)."""
+    if sim.tolerance is None or sim.stability_limit is not None:
+        return
+    from .errors import CellsheetError
+    from .stability import stability_cap
+
+    try:
+        sim.stability_limit = stability_cap(sim.scene, registry=registry, rules=list(rules))
+    except (CellsheetError, ArithmeticError, ValueError, RuntimeError) as exc:
+        sim.stability_limit = (float("inf"), f"not analysed ({type(exc).__name__}: {exc})")
 
 
 def resume_run(path, *, steps: int | None = None, registry: dict | None = None,
@@ -161,7 +176,8 @@ def resume_run(path, *, steps: int | None = None, registry: dict | None = None,
             writer = FrameWriter(path, scene.output.every, append_after=ck,
                                  vertices=scene.output.vertices,
                                  scene_text=scene_to_toml(scene) if steps is not None else None,
-                                 lock=lock)
+                                 lock=lock,
+                                 after_time=(state.get("adaptive") or {}).get("time"))
     except BaseException:
         lock.release()
         raise
@@ -171,6 +187,7 @@ def resume_run(path, *, steps: int | None = None, registry: dict | None = None,
                          observers=[writer, ckpt, *observers])
         if state is not None:
             sim.load_state(state)
+        _set_stability_limit(sim, registry)
     except BaseException:
         writer.release()
         raise

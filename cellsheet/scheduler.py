@@ -20,6 +20,8 @@ from .guard import check_step
 from .hooks.manager import (available_rules, check_contracts, check_pending, make_manager,
                             providers, register, resolve, rule_origin, rule_version)
 from .initial import initial_positions, restore_initial_state
+from .noise import NoisePaths
+from . import stepping as _stepping
 from . import profiling as _profiling
 from .plan import (MOTILITY_CONSUMERS, PER_RULE, RunPlan, check_needs, make_plan, needs_of,
                    refuse_wrappers)
@@ -78,6 +80,20 @@ class Simulation:
         self.profile: dict[str, float] = defaultdict(float)
         self._profiling = False
         self._substeps = 0  # substeps taken by the current step (run.adaptive's budget)
+        self.noise = NoisePaths(self.rng)  # increments that survive a rejected step
+        self.tolerance = _stepping.Tolerance.of(scene.run)  # None: fixed steps of run.dt
+        self.controller: _stepping.PIController | None = None  # built at the first step
+        # (dt, its mode): the scene's stability limit for adaptive steps, set by the runner
+        # (cellsheet.stability.stability_cap; the scheduler does not analyse scenes)
+        self.stability_limit: tuple[float, str] | None = None
+        self.step_start = 0.0  # the time at which the step being integrated began
+        self.step_stats: dict[str, list] = {"time": [], "dt": [], "error": [], "rejected": []}
+        self.steps_taken = 0  # accepted steps (tolerance runs)
+        self.steps_rejected = 0
+        self._t = 0.0  # the clock of a tolerance run (fixed steps: step_index · dt)
+        self._on_tick = True  # a tolerance run's state lies on a tick of run.dt
+        self._horizon: int | None = None  # the tick sim.run stops at
+        self._error = None  # (position, velocity) error estimates of the current attempt
         self._drift_parts: dict[str, list] = {}  # hook -> [(rule, its result)] of a substep
 
         positions, height = initial_positions(scene, np.random.default_rng(init_seq))
@@ -107,6 +123,7 @@ class Simulation:
         self._replan()
         check_contracts(self.pm, self.dividing)
         check_pending(self.pm)
+        self._check_tolerance()
         for rule in self.rules.values():
             for name, (shape, dtype, default) in getattr(rule, "columns", {}).items():
                 self.tissue.add_column(name, shape, dtype, default)
@@ -117,6 +134,26 @@ class Simulation:
         self.stop_requested: str | None = None  # set by a signal handler; honoured between steps
 
     # -- construction -------------------------------------------------------------------
+    def _check_tolerance(self) -> None:
+        """run.tolerance needs an integrator that estimates its error, and sane bounds."""
+        run = self.scene.run
+        if not self.tolerance:
+            return
+        impls = self.pm.hook.cellsheet_integrate.get_hookimpls()
+        plugin = impls[-1].plugin if impls else None
+        if not getattr(plugin, "error_estimate", False):
+            name = self.pm.get_name(plugin) if plugin is not None else "none"
+            raise SceneError(f"adaptive steps need an integrator that estimates its local "
+                             f"error; {name} does not (use stochastic_heun)",
+                             key="run.tolerance")
+        if run.adaptive:
+            raise SceneError("run.adaptive (halving on the guard) and run.tolerance (steps "
+                             "from an error estimate) exclude each other; a tolerance run "
+                             "already retries a step the guard refuses", key="run.adaptive")
+        if run.dt_max and run.dt_max < run.dt_min:
+            raise SceneError(f"run.dt_max = {run.dt_max:g} hr is below run.dt_min = "
+                             f"{run.dt_min:g} hr", key="run.dt_max")
+
     def _add(self, rule, name: str | None = None) -> None:
         name = name or getattr(rule, "name", "") or type(rule).__name__
         check_needs(rule, name)
@@ -193,7 +230,20 @@ class Simulation:
     # -- state ----------------------------------------------------------------------------
     @property
     def time(self) -> float:
-        return self.step_index * self.dt
+        """The clock (hr): step_index · dt on fixed steps, the accepted time on adaptive ones."""
+        return self._t if self.tolerance else self.step_index * self.dt
+
+    @property
+    def wants_error(self) -> bool:
+        """Whether the integrator should estimate its local error (``report_error``)."""
+        return self.tolerance is not None
+
+    def report_error(self, position, velocity) -> None:
+        """Called by an integrator with ``error_estimate = True`` inside
+        ``cellsheet_integrate``: the (N, 2) estimates of the step's local position and
+        velocity errors (e.g. an embedded lower-order solution minus the solution)."""
+        self._error = (np.asarray(position, dtype=np.float64),
+                       np.asarray(velocity, dtype=np.float64))
 
     @property
     def geometry(self) -> Geometry:
@@ -301,13 +351,145 @@ class Simulation:
 
     # -- the step ---------------------------------------------------------------------------
     def step(self) -> None:
-        """Advance one time step through every phase."""
+        """Advance one time step through every phase (with ``run.tolerance``: one accepted
+        adaptive step, ``_adaptive_step``)."""
+        if self.tolerance is not None:
+            self._adaptive_step()
+            return
         self._substeps = 0
-        self._substep(self.dt, 0)
+        self._substep(self.dt, 0, self.step_index * self.dt)
         self.step_index += 1
         if self.dividing:
             self._timed(self._divide, "division")
         self._observe()
+
+    # -- adaptive steps (run.tolerance; cellsheet.stepping) ---------------------------------
+    def _ready_controller(self) -> _stepping.PIController:
+        if self.controller is None:
+            run = self.scene.run
+            limit = self.stability_limit[0] if self.stability_limit else float("inf")
+            top = min(run.dt_max or float("inf"), limit)
+            if not np.isfinite(top):
+                top = 100.0 * run.dt
+            self.controller = _stepping.PIController(dt_min=run.dt_min,
+                                                     dt_max=max(top, run.dt_min), h=run.dt)
+        return self.controller
+
+    def _next_event_tick(self) -> int:
+        """The next tick of run.dt at which an observer with ``every`` is due, or the end of
+        ``sim.run``."""
+        tick = self.step_index + 1
+        end = self._horizon if self._horizon is not None else 2**62
+        everies = [e for e in (getattr(c.plugin, "every", None)
+                               for c in self._calls["cellsheet_observe"]) if e]
+        best = end
+        for e in everies:
+            best = min(best, (tick + e - 1) // e * e)
+        return max(best, tick)
+
+    def _adaptive_step(self) -> None:
+        """Attempts from the controller's proposal until one is accepted: integrate (with an
+        error estimate), advance, constrain, wrap, guard; the scaled error ≤ 1 accepts. A
+        rejected attempt is undone (its random values kept: ``sim.noise``). The step lands
+        exactly on the next tick where an observer is due. Then division and observers."""
+        ctl = self._ready_controller()
+        tissue, run = self.tissue, self.scene.run
+        t0 = self._t
+        end_tick = self._next_event_tick()
+        t_end = end_tick * self.dt
+        rejected = 0
+        while True:
+            h = ctl.propose()
+            landing = t0 + 1.05 * h >= t_end  # land on the event, not just short of it
+            if landing:
+                h = t_end - t0
+            elif t0 + 2.0 * h > t_end:  # two even steps to it, not a step and a sliver
+                h = 0.5 * (t_end - t0)
+            err, guard = self._attempt(h, t0)
+            if guard is None and err <= 1.0:
+                break
+            rejected += 1
+            self.steps_rejected += 1
+            self.noise.reject()
+            if h <= run.dt_min * (1.0 + 1e-9):
+                if guard is not None:
+                    raise self._unstable(guard, h, 0) from None
+                raise NumericalInstabilityError(
+                    f"run.tolerance cannot be met: the error estimate is {err:.3g} times the "
+                    f"tolerance at run.dt_min = {run.dt_min:g} hr; loosen run.tolerance or "
+                    f"lower run.dt_min", step=self.step_index + 1)
+            if guard is not None:
+                ctl.h, ctl.after_reject = h * _stepping.GUARD_SHRINK, True
+            else:
+                ctl.rejected(h, err)
+            if rejected > MAX_SUBSTEPS:
+                raise NumericalInstabilityError(
+                    f"run.tolerance: {rejected} attempts of one step were rejected (down to "
+                    f"dt = {h:.3g} hr); loosen run.tolerance", step=self.step_index + 1)
+        self._t = t_end if landing else t0 + h
+        self._on_tick = landing
+        self.step_index = end_tick if landing else min(int(self._t / self.dt + 1e-9),
+                                                       end_tick - 1)
+        self.noise.accept(self._t)
+        ctl.accepted(h, err)
+        self.steps_taken += 1
+        st = self.step_stats
+        st["time"].append(self._t)
+        st["dt"].append(h)
+        st["error"].append(err)
+        st["rejected"].append(rejected)
+        if self.dividing:
+            self._timed(self._divide, "division")
+        self._observe()
+
+    def _attempt(self, h: float, t0: float):
+        """One attempted step of ``h`` from ``t0``: (scaled error, the guard's error or None).
+        A rejected attempt leaves the tissue as it was."""
+        tissue, profile = self.tissue, self.profile
+        clock = _time.perf_counter
+        geo = self.geometry
+        self._compute(geo, self._step_needs, "geometry")
+        self._sync_area(geo)
+        t1 = clock()
+        dv, dm = self._drifts(geo)
+        t2 = clock()
+        profile["drifts"] += t2 - t1
+        saved = tissue.snapshot()
+        before = tissue.position.copy()
+        self.step_start = t0
+        self._error = None
+        self._whole("cellsheet_integrate", sim=self, tissue=tissue, dv=dv, dm=dm, dt=h)
+        t3 = clock()
+        if self._error is None:
+            raise PluginError(f"the integrator reported no error estimate at step "
+                              f"{self.step_index + 1} (sim.report_error); run.tolerance "
+                              f"needs one")
+        self._whole("cellsheet_advance", sim=self, tissue=tissue, dt=h)
+        t4 = clock()
+        self._whole("cellsheet_constrain", sim=self, tissue=tissue, dt=h)
+        t5 = clock()
+        profile["integrate"] += t3 - t2
+        profile["advance"] += t4 - t3
+        profile["constrain"] += t5 - t4
+        self.boundary.wrap(tissue.position)
+        tissue.touch()
+        ex, ev = self._error
+        dx = tissue.position - before
+        height = self.boundary.height
+        dx[:, 1] -= height * np.round(dx[:, 1] / height)  # minimum image across the seam
+        err = self.tolerance.norm(ex, ev, dx, saved["velocity"], tissue.velocity)
+        guard = None
+        try:
+            self._guard(before, geo, h)
+        except NumericalInstabilityError as exc:
+            guard = exc
+        if guard is not None or not err <= 1.0:
+            for name, col in saved.items():
+                tissue[name] = col
+            tissue.touch()
+            self._geometry, self._geometry_version = geo, tissue.version
+        profile["wrap+guard"] += clock() - t5
+        return err, guard
 
     def _timed(self, fn, phase: str, *args) -> None:
         """``fn(*args)``, its time under ``phase`` less what went to ``phase:geometry``."""
@@ -323,7 +505,7 @@ class Simulation:
             getattr(geo, need)
         self.profile[phase] += _time.perf_counter() - t
 
-    def _substep(self, dt: float, depth: int) -> None:
+    def _substep(self, dt: float, depth: int, t0: float) -> None:
         """geometry -> drifts -> integrate -> advance -> constrain -> wrap -> guard.
 
         With ``run.adaptive`` a step that trips the guard is undone and redone as two steps of
@@ -343,11 +525,12 @@ class Simulation:
         adaptive = self.scene.run.adaptive and depth < self.scene.run.max_halvings
         saved = tissue.snapshot() if adaptive else None
         before = tissue.position.copy()
+        self.step_start = t0
         self._whole("cellsheet_integrate", sim=self, tissue=tissue, dv=dv, dm=dm, dt=dt)
         t3 = clock()
         self._whole("cellsheet_advance", sim=self, tissue=tissue, dt=dt)
         t4 = clock()
-        self._whole("cellsheet_constrain", sim=self, tissue=tissue)
+        self._whole("cellsheet_constrain", sim=self, tissue=tissue, dt=dt)
         t5 = clock()
         profile["integrate"] += t3 - t2
         profile["advance"] += t4 - t3
@@ -365,9 +548,12 @@ class Simulation:
             self._geometry, self._geometry_version = geo, tissue.version
             profile["wrap+guard"] += clock() - t5
             self.substeps_taken += 1
-            self._substep(0.5 * dt, depth + 1)
-            self._substep(0.5 * dt, depth + 1)
+            self.noise.reject()  # the halves bridge what the whole step drew
+            self._substep(0.5 * dt, depth + 1, t0)
+            self._substep(0.5 * dt, depth + 1, t0 + 0.5 * dt)
             return
+        if adaptive or depth:
+            self.noise.accept(t0 + dt)
         profile["wrap+guard"] += clock() - t5
 
     def _drifts(self, geo: Geometry):
@@ -581,9 +767,10 @@ class Simulation:
     # -- observers --------------------------------------------------------------------------
     def _due_observers(self, final: bool = False):
         due = []
+        on_tick = self._on_tick  # an adaptive step between ticks: only observers of every step
         for call in self._calls["cellsheet_observe"]:
             every = getattr(call.plugin, "every", None)
-            if final or not every or self.step_index % every == 0:
+            if final or not every or (on_tick and self.step_index % every == 0):
                 due.append(call)
         return due
 
@@ -658,6 +845,7 @@ class Simulation:
             if self.step_index == 0:
                 self._observe(final=True)
             last = self.step_index + steps
+            self._horizon = last  # an adaptive step lands on it
             while self.step_index < last:
                 self.step()
                 if self.stop_requested:
@@ -670,6 +858,7 @@ class Simulation:
             if steps:  # the last state is always observed, once
                 self._observe(final=True, only_undue=True)
         finally:
+            self._horizon = None
             if bar is not None:
                 bar.close()
         return self
@@ -691,8 +880,18 @@ class Simulation:
 
     def state_dict(self) -> dict:
         """Everything needed to continue bit-identically: tissue, clock, random stream."""
-        return {"step": self.step_index, "next_id": self.tissue.next_id,
-                "rng": self.rng.bit_generator.state, "tissue": self.tissue.snapshot()}
+        state = {"step": self.step_index, "next_id": self.tissue.next_id,
+                 "rng": self.rng.bit_generator.state, "tissue": self.tissue.snapshot()}
+        if self.tolerance is not None:  # the clock, the controller and the noise's knots
+            ctl = self.controller
+            state["adaptive"] = {
+                "time": self._t, "on_tick": self._on_tick, "steps_taken": self.steps_taken,
+                "steps_rejected": self.steps_rejected,
+                "controller": None if ctl is None else ctl.state(),
+                "stability_limit": None if self.stability_limit is None
+                else list(self.stability_limit),
+                "noise": self.noise.state()}
+        return state
 
     def load_state(self, state: dict) -> None:
         snap = state["tissue"]
@@ -705,6 +904,25 @@ class Simulation:
         self.tissue = tissue
         self.step_index = int(state["step"])
         self.rng.bit_generator.state = state["rng"]
+        adaptive = state.get("adaptive")
+        if adaptive is not None and self.tolerance is not None:
+            self._t = float(adaptive["time"])
+            self._on_tick = bool(adaptive["on_tick"])
+            self.steps_taken = int(adaptive["steps_taken"])
+            self.steps_rejected = int(adaptive["steps_rejected"])
+            if adaptive.get("stability_limit") is not None:
+                lim, what = adaptive["stability_limit"]
+                self.stability_limit = (float(lim), str(what))
+            self.controller = None
+            if adaptive.get("controller") is not None:
+                self._ready_controller().load(adaptive["controller"])
+            self.noise.load(adaptive.get("noise"))
+        elif self.tolerance is not None:  # a fixed-step state (a frame, an old checkpoint)
+            self._t = self.step_index * self.dt
+            self._on_tick = True
+            self.noise.load(None)
+        for col in self.step_stats.values():
+            col.clear()
         self._geometry = None
         self._tracker = MeshTracker(self.boundary)  # the kept mesh was of another state
 
@@ -712,4 +930,11 @@ class Simulation:
     def profile_report(self, steps: int | None = None) -> str:
         """``sim.profile`` as two tables (``cellsheet.profiling.report``): seconds per phase,
         then per rule and hook (those exist only while ``sim.profiling`` is true)."""
-        return _profiling.report(self.profile, self.rules, self.pm, self.motility_readers, steps)
+        adaptive = None
+        if self.tolerance is not None:
+            st = self.step_stats
+            adaptive = dict(dt=st["dt"], error=st["error"], rejected=st["rejected"],
+                            taken=self.steps_taken, rejections=self.steps_rejected,
+                            limit=self.stability_limit)
+        return _profiling.report(self.profile, self.rules, self.pm, self.motility_readers, steps,
+                                 adaptive)

@@ -588,3 +588,82 @@ def run_check(scene, *, quiet: bool = False, registry: dict | None = None) -> st
     if mode == "error":
         raise SceneError(f"{text}; set it to \"warn\" to run anyway", key="run.stability_check")
     return f"{text}; silence with --set run.stability_check=off"
+
+
+STABILITY_SAFETY = 0.8  # of the stiffest analysed mode's limit (disorder stiffens a sheet)
+
+
+# -- the stability limit of adaptive steps (run.tolerance, cellsheet.stepping) ---------------
+def stable_dt(step, alpha: float, omega2: float, dt_hi: float = 10.0) -> float:
+    """The largest dt below which ``step`` (an integrator's ``oscillator_step``) keeps the
+    damped oscillator x'' = −αx' − ω²x stable for every dt from 0 up (inf if up to dt_hi)."""
+    grid = np.logspace(-7, math.log10(dt_hi), 141)
+    bad = [k for k, dt in enumerate(grid) if spectral_radius(step, alpha, omega2, dt) > STABLE]
+    if not bad:
+        return math.inf
+    k = bad[0]
+    if k == 0:
+        return 0.0
+    lo, hi = grid[k - 1], grid[k]
+    while hi - lo > 1e-9 * hi:
+        mid = 0.5 * (lo + hi)
+        if spectral_radius(step, alpha, omega2, mid) <= STABLE:
+            lo = mid
+        else:
+            hi = mid
+    return float(lo)
+
+
+_CAPS: dict = {}  # the scene's physics (its TOML without run and output) -> its cap
+
+
+def stability_cap(scene, registry=None, rules=()) -> tuple[float, str]:
+    """(STABILITY_SAFETY × the largest stable dt of the scene's integrator for its stiffest
+    analysed mode, what that mode is); (inf, reason) when nothing could be analysed. The
+    modes do not depend on the run's settings: a scene whose other sections are the same is
+    analysed once per process (scenes without custom rule objects)."""
+    from .scene import scene_to_toml
+    from .scene.schema import OutputConfig, RunConfig
+
+    plain = attrs.evolve(scene, run=attrs.evolve(scene.run, tolerance=0.0))
+    key = None
+    if not rules and registry is None:
+        key = scene_to_toml(attrs.evolve(plain, run=RunConfig(), output=OutputConfig()))
+        if key in _CAPS:
+            return _CAPS[key]
+    cap = _stability_cap(plain, registry, rules)
+    if key is not None:
+        if len(_CAPS) > 64:
+            _CAPS.clear()
+        _CAPS[key] = cap
+    return cap
+
+
+def _stability_cap(plain, registry, rules) -> tuple[float, str]:
+    report = check_scene(plain, rules=rules, registry=registry, numeric="near")
+    modes = [m for m in report.modes if m.omega2]
+    if not modes:
+        return math.inf, "no mode analysed"
+    step = _own_step(plain, registry, rules)
+    if step is None:
+        return math.inf, f"{report.integrator} has no oscillator_step"
+    best, what = math.inf, ""
+    for m in modes:
+        lim = stable_dt(step, report.alpha1, m.omega2)
+        if lim < best:
+            best, what = lim, m.label.format(w=f"{m.omega2:.4g} hr⁻²")
+    return STABILITY_SAFETY * best, what
+
+
+def _own_step(scene, registry, rules):
+    from .hooks.manager import available_rules, resolve
+
+    registry = available_rules() if registry is None else registry
+    for rule in rules:
+        if hasattr(rule, "cellsheet_integrate"):
+            return getattr(rule, "oscillator_step", None)
+    for cfg in scene.active_rules():
+        cls = resolve(registry, cfg.name, cfg.provider)
+        if cls is not None and hasattr(cls, "cellsheet_integrate"):
+            return getattr(cls, "oscillator_step", None)
+    return None

@@ -105,10 +105,13 @@ def match_points(a: np.ndarray, b: np.ndarray, height: float, tol: float = 1e-9)
     return perm
 
 
-def fake_sim(rng=None, x_min=0.0, height=20.0, time=0.0):
+def fake_sim(rng=None, x_min=0.0, height=20.0, time=0.0, dt=0.01):
     """The attributes of Simulation that rules read, without running anything."""
-    return SimpleNamespace(rng=rng if rng is not None else np.random.default_rng(0),
-                           boundary=Boundary(height=height, x_min=x_min), time=time)
+    from cellsheet.noise import NoisePaths
+
+    rng = rng if rng is not None else np.random.default_rng(0)
+    return SimpleNamespace(rng=rng, boundary=Boundary(height=height, x_min=x_min), time=time,
+                           dt=dt, step_start=time, noise=NoisePaths(rng), tolerance=None)
 
 
 def tissue_at(positions, **columns) -> Tissue:

@@ -47,7 +47,7 @@ def test_motility_damping_only_near_the_wall():
     x = np.array([-0.6, 0.0, 0.3, 1.0, X0, X0 + 1e-6, 3.0, 7.0])
     m = np.column_stack([np.linspace(-2.0, 3.0, len(x)), np.linspace(1.0, -1.0, len(x))])
     t = tissue_at(np.column_stack([X_MIN + x, np.arange(len(x), dtype=float)]), motility=m)
-    wall().cellsheet_constrain(fake_sim(x_min=X_MIN), t)
+    wall().cellsheet_constrain(fake_sim(x_min=X_MIN), t, 0.01)
     near = x <= X0
     want_x = np.where(near, m[:, 0] * (1 - np.exp(-np.abs(x))), m[:, 0])
     np.testing.assert_allclose(t.motility[:, 0], want_x, rtol=1e-14)
@@ -56,10 +56,24 @@ def test_motility_damping_only_near_the_wall():
     assert t.motility[1, 0] == 0.0  # at the wall itself the x motility is killed
 
 
+def test_motility_damping_on_other_steps_is_the_same_rate():
+    """On a step of k · run.dt the factor is the paper's per-step factor to the power k, so
+    two half steps damp as much as one whole step."""
+    x = np.array([0.2, 1.0, 1.7])
+    m = np.column_stack([[1.0, -2.0, 0.5], [1.0, 1.0, 1.0]])
+    whole = tissue_at(np.column_stack([X_MIN + x, [1.0, 2.0, 3.0]]), motility=m)
+    halves = tissue_at(np.column_stack([X_MIN + x, [1.0, 2.0, 3.0]]), motility=m)
+    wall().cellsheet_constrain(fake_sim(x_min=X_MIN, dt=0.01), whole, 0.01)
+    for _ in range(2):
+        wall().cellsheet_constrain(fake_sim(x_min=X_MIN, dt=0.01), halves, 0.005)
+    np.testing.assert_allclose(halves.motility, whole.motility, rtol=1e-13)
+    assert not np.allclose(whole.motility[:, 0], m[:, 0])  # it did damp
+
+
 def test_motility_damping_can_be_switched_off():
     m = np.array([[1.0, 2.0], [3.0, 4.0]])
     t = tissue_at([[X_MIN + 0.5, 1.0], [X_MIN + 1.0, 2.0]], motility=m)
-    wall(damp_motility=False).cellsheet_constrain(fake_sim(x_min=X_MIN), t)
+    wall(damp_motility=False).cellsheet_constrain(fake_sim(x_min=X_MIN), t, 0.01)
     np.testing.assert_array_equal(t.motility, m)
 
 

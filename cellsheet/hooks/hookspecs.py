@@ -56,12 +56,16 @@ def cellsheet_integrate(sim, tissue, dv, dm, dt):
 @hookspec
 def cellsheet_advance(sim, tissue, dt):
     """Advance internal processes (e.g. Ornstein-Uhlenbeck noise) after the integrator; they
-    were read by the drifts of this step, so the update stays explicit."""
+    were read by the drifts of this step, so the update stays explicit. The step runs from
+    ``sim.step_start`` to ``sim.step_start + dt``; random increments over it come from
+    ``sim.noise`` (``cellsheet.noise``), so that a rejected adaptive step keeps them."""
 
 
 @hookspec
-def cellsheet_constrain(sim, tissue):
-    """In-place constraints on the new state (e.g. motility damping at the wall)."""
+def cellsheet_constrain(sim, tissue, dt):
+    """In-place constraints on the new state (e.g. motility damping at the wall). ``dt`` is
+    the step just taken: run.dt on fixed steps; a constraint applied once per step should
+    act as the same rate on other steps (``wall``: its factor to the power dt / run.dt)."""
 
 
 # -- division ---------------------------------------------------------------------------------

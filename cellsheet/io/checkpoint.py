@@ -2,7 +2,8 @@
 
 ``/checkpoint`` holds two slots (``slot0``, ``slot1``) and a pointer ``current`` =
 [slot, sequence number]. A slot holds one dataset per tissue column, the random generator's
-state (JSON bytes), a header [sequence, step, next id, cells] and the SHA-256 of all of them.
+state (JSON bytes; an adaptive run adds its clock, step-size controller and the noise's
+remembered values, ``Simulation.state_dict``), a header [sequence, step, next id, cells] and the SHA-256 of all of them.
 
 Writing a checkpoint (SQLite's journal-then-commit discipline):
 
@@ -107,7 +108,11 @@ def write_checkpoint(h5: h5py.File, sim) -> None:
             raise OutputError(f"checkpoint has no column '{name}' (created before a rule "
                               "added it?)")
     seq = cur_seq + 1
-    rng = json.dumps(state["rng"], sort_keys=True).encode()
+    # the random state as JSON; an adaptive run adds its clock, controller and noise knots
+    # (JSON floats round-trip exactly), under the same checksum
+    payload = state["rng"] if "adaptive" not in state else \
+        {"rng": state["rng"], "adaptive": state["adaptive"]}
+    rng = json.dumps(payload, sort_keys=True).encode()
     header = np.array([seq, state["step"], state["next_id"], len(tissue["id"])], dtype=np.int64)
     for name, col in tissue.items():
         ds = slot[name]
@@ -145,7 +150,10 @@ def _read_slot(grp, name: str) -> dict | None:
         state = json.loads(rng)
     except ValueError:
         return None
-    return {"seq": seq, "step": step, "next_id": next_id, "rng": state, "tissue": tissue}
+    out = {"seq": seq, "step": step, "next_id": next_id, "rng": state, "tissue": tissue}
+    if isinstance(state, dict) and "adaptive" in state and "rng" in state:
+        out["rng"], out["adaptive"] = state["rng"], state["adaptive"]
+    return out
 
 
 def read_checkpoint(h5: h5py.File, *, verify: bool = True) -> dict | None:
@@ -214,6 +222,9 @@ def _inconsistency(h5: h5py.File, state: dict) -> str | None:
         return f"it is of step {step} but the frames end at step " \
                f"{int(steps[-1]) if len(steps) else 'none'}"
     k = np.flatnonzero(steps == step)
+    adaptive = state.get("adaptive")
+    if adaptive is not None and not adaptive.get("on_tick", True):
+        return None  # an adaptive run stopped between ticks: no frame holds its state
     if len(k):
         k = int(k[-1])
         lo = int(h5["frames/offset"][k])

@@ -64,6 +64,8 @@ CELL_FIELDS = {  # name -> (trailing shape, dtype)
     "neighbours": ((), np.int32),
 }
 FRAME_FIELDS = {"step": np.int64, "time": np.float64, "offset": np.int64, "count": np.int64}
+# adaptive steps (run.tolerance): /steps, one row per accepted step, written with each frame
+STEP_FIELDS = {"time": np.float64, "dt": np.float64, "error": np.float64, "rejected": np.int32}
 
 
 class FrameWriter(Rule):
@@ -75,7 +77,7 @@ class FrameWriter(Rule):
 
     def __init__(self, path, every: int, *, overwrite: bool = False, vertices: bool = False,
                  append_after: int | None = None, scene_text: str | None = None,
-                 lock: "FileLock | bool" = True):
+                 lock: "FileLock | bool" = True, after_time: float | None = None):
         super().__init__()
         self.path = check_output_path(path)
         self.every = int(every)
@@ -86,6 +88,7 @@ class FrameWriter(Rule):
             self.needs = self.needs | {"polygons"}
         self.file: h5py.File | None = None
         self._last_step = -1
+        self._stats_written = 0  # rows of sim.step_stats already in /steps
         self.broken: str | None = None  # why the file can no longer be written
         # one writer per file: the lock comes before anything touches the file
         if isinstance(lock, FileLock):
@@ -94,7 +97,7 @@ class FrameWriter(Rule):
             self.lock = FileLock(self.path).acquire() if lock else None
         try:
             if append_after is not None:
-                self.guarded(self._reopen, int(append_after), scene_text)
+                self.guarded(self._reopen, int(append_after), scene_text, after_time)
             elif self.path.exists() and not overwrite:
                 raise OutputError(f"output file exists: {self.path} (use --overwrite to "
                                   "replace it)")
@@ -164,9 +167,11 @@ class FrameWriter(Rule):
             total += chunk_growth(f["vertices"], 12 * n)  # at most ~12 vertices a cell
         return total
 
-    def _reopen(self, step: int, scene_text: str | None = None) -> None:
-        """Continue an existing file: drop every frame stored after ``step``; ``scene_text``
-        replaces the stored scene (a resume that runs to a new ``run.steps``)."""
+    def _reopen(self, step: int, scene_text: str | None = None,
+                after_time: float | None = None) -> None:
+        """Continue an existing file: drop every frame stored after ``step`` (and every row of
+        /steps after ``after_time``, default the time of ``step``); ``scene_text`` replaces
+        the stored scene (a resume that runs to a new ``run.steps``)."""
         try:
             f = h5py.File(self.path, "a", libver="latest")
         except OSError:
@@ -186,10 +191,17 @@ class FrameWriter(Rule):
             f["frames/vertex_offset"].resize(k, axis=0)
             f["cells/vertex_count"].resize(rows, axis=0)
             f["vertices"].resize(v0, axis=0)
+        if "steps" in f:  # steps after the checkpoint are taken again
+            t = f["steps/time"][:]
+            end = step * float(f.attrs["dt"]) if after_time is None else float(after_time)
+            keep = int(np.searchsorted(t, end * (1 + 1e-12), side="right"))
+            for name in STEP_FIELDS:
+                f["steps/" + name].resize(keep, axis=0)
         if scene_text is not None:
             f.attrs["scene"] = scene_text
         f.swmr_mode = True
         self.file = f
+        self._stats_written = 0
         self._last_step = int(steps[k - 1]) if k else -1
 
     def _rebuild(self) -> h5py.File:
@@ -239,9 +251,15 @@ class FrameWriter(Rule):
                                   chunks=(256,))
             f.create_dataset("vertices", shape=(0, 2), maxshape=(None, 2), dtype=np.float64,
                              chunks=(16384, 2))
+        if sim.tolerance is not None:  # adaptive steps: one row per accepted step
+            steps = f.create_group("steps")
+            for name, dtype in STEP_FIELDS.items():
+                steps.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype,
+                                     chunks=(4096,))
         create_checkpoint_group(f, sim)
         f.swmr_mode = True
         self.file = f
+        self._stats_written = 0
 
     @staticmethod
     def _append(ds, values) -> None:
@@ -278,6 +296,11 @@ class FrameWriter(Rule):
             self._append(f["frames/vertex_offset"], [f["vertices"].shape[0]])
             self._append(f["cells/vertex_count"], poly.count)
             self._append(f["vertices"], poly.vertices)
+        if "steps" in f:  # the accepted steps since the last frame
+            stats, k = sim.step_stats, self._stats_written
+            for name in STEP_FIELDS:
+                self._append(f["steps/" + name], stats[name][k:])
+            self._stats_written = len(stats["time"])
         f.flush()
         self._last_step = sim.step_index
 

@@ -23,6 +23,23 @@ class RunConfig:
                                       "far as two half steps (recursively)")
     max_halvings: int = param(6, min=0, max=30,
                               doc="adaptive: how many times a step may be halved")
+    tolerance: float = param(0.0, unit="µm", min=0.0,
+                             doc="adaptive steps: the local position error accepted per step "
+                                 "(0 = fixed steps of run.dt); the integrator must give an error "
+                                 "estimate (stochastic_heun). run.dt is then the first step and "
+                                 "the clock of observers (docs/accuracy.md)")
+    tolerance_velocity: float = param(0.0, unit="µm/hr", min=0.0,
+                                      doc="adaptive steps: the local velocity error accepted "
+                                          "per step; 0 = run.tolerance / run.dt")
+    tolerance_relative: float = param(0.0, min=0.0,
+                                      doc="adaptive steps: relative tolerance, on each cell's "
+                                          "displacement over the step and on its speed")
+    dt_min: float = param(1e-6, unit="hr", min=0.0, strict_min=True,
+                          doc="adaptive steps: the smallest step; an error still above the "
+                              "tolerance there stops the run with one line")
+    dt_max: float = param(0.0, unit="hr", min=0.0,
+                          doc="adaptive steps: the largest step (0 = no bound but the scene's "
+                              "stability limit, from cellsheet check)")
     stability_check: str = param("warn", choices=("warn", "off", "error"),
                                  doc="cellsheet run: warn (one line on stderr) or stop when the "
                                      "integrator amplifies a lattice or wall mode at this dt "

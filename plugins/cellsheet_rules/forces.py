@@ -171,9 +171,12 @@ class Wall(Rule):
         return wall_push(x, float(self.params.x0), 2.0 * self.params.k)
 
     @hookimpl
-    def cellsheet_constrain(self, sim, tissue):
+    def cellsheet_constrain(self, sim, tissue, dt):
         if not self.params.damp_motility:
             return
         x = tissue.position[:, 0] - sim.boundary.x_min
         near = x <= self.params.x0
-        tissue.motility[near, 0] *= 1.0 - np.exp(-np.abs(x[near]))
+        factor = 1.0 - np.exp(-np.abs(x[near]))
+        if dt != sim.dt:  # the paper's factor is per step of run.dt: the same rate on others
+            factor **= dt / sim.dt
+        tissue.motility[near, 0] *= factor

@@ -102,6 +102,9 @@ class StochasticHeun(Rule):
     reads = frozenset({"position", "velocity"})
     orders = {"deterministic": 2.0, "stochastic": 1.0}
     motility_optional = True  # dm=None: the run does not integrate motility; leave it as is
+    # run.tolerance: the Euler predictor against the corrector, the local error of the
+    # embedded first-order solution (x: dv dt²/2, v: (dv* − dv) dt/2)
+    error_estimate = True
 
     @staticmethod
     def oscillator_step(alpha, omega2, dt):
@@ -124,4 +127,6 @@ class StochasticHeun(Rule):
         tissue.velocity = v0 + (dv + dv_pred) * half
         if dm is not None:
             tissue.motility = m0 + (dm + dm_pred) * half
+        if sim.wants_error:
+            sim.report_error((v_pred - v0) * half, (dv_pred - dv) * half)
         return True

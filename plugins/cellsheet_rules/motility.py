@@ -48,6 +48,12 @@ class OUNoise(Rule):
                            doc="correlation time τ of η", source="chosen")
         stationary_start: bool = param(True, doc="draw η(0) from the stationary law "
                                                  "N(0, 1/(2τ)) instead of starting at 0")
+        scheme: str = param("auto", choices=("auto", "euler", "exact"),
+                            doc="how η advances over a step: euler (Euler-Maruyama, the "
+                                "paper's; its stationary variance is off by a factor "
+                                "1/(1 − dt/2τ)), exact (the exact Gaussian transition, right "
+                                "for any step), auto = exact on adaptive steps "
+                                "(run.tolerance), else euler")
 
     @hookimpl
     def cellsheet_setup(self, sim, tissue):
@@ -66,12 +72,22 @@ class OUNoise(Rule):
         return kernels.ou_drift(np.ascontiguousarray(geometry.areas, dtype=np.float64),
                                 tissue["eta"], float(p.sigma0), float(p.rho0))
 
+    def exact(self, sim) -> bool:
+        """Whether η advances by its exact transition in ``sim`` (``scheme``)."""
+        scheme = self.params.scheme
+        return scheme == "exact" or (scheme == "auto" and sim.tolerance is not None)
+
     @hookimpl
     def cellsheet_advance(self, sim, tissue, dt):
-        # Euler-Maruyama for τ dη = -η dt + dW
+        # the increments come from sim.noise: a rejected adaptive step keeps them (its
+        # bridge); on fixed steps they are the draws √dt ξ of rng.standard_normal
         eta = tissue["eta"]
-        xi = sim.rng.standard_normal(eta.shape)
-        kernels.ou_advance(eta, xi, float(dt), float(np.sqrt(dt)), float(self.params.tau))
+        t0, tau = float(sim.step_start), float(self.params.tau)
+        if self.exact(sim):
+            eta[...] = sim.noise.ou("eta", tau, tissue.ids, eta, t0, dt)
+        else:  # Euler-Maruyama for τ dη = -η dt + dW
+            dw = sim.noise.wiener("eta", tissue.ids, t0, dt)
+            kernels.ou_advance(eta, dw, float(dt), 1.0, tau)
 
 
 class Alignment(Rule):

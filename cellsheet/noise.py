@@ -1,0 +1,202 @@
+"""Noise paths that survive a rejected step: ``sim.noise``.
+
+A rule that needs random increments over a step asks ``sim.noise`` for them instead of
+drawing from ``sim.rng`` itself:
+
+- ``wiener(key, ids, t0, h)``: the Wiener increments W(t0 + h) − W(t0), one per cell and
+  component, (N, 2);
+- ``ou(key, tau, ids, x0, t0, h)``: the value at t0 + h of the Ornstein-Uhlenbeck process
+  τ dη = −η dt + dW that is ``x0`` at t0, by its exact Gaussian transition.
+
+Both are Gauss-Markov processes with a transition X(t+h) | X(t) = x ~ N(ρ(h) x, v(h))
+(Wiener: ρ = 1, v = h; OU: ρ = e^{−h/τ}, v = (1 − ρ²)/(2τ)). Each call draws one standard
+normal per cell and component from ``sim.rng``, so the random stream advances by the same
+amount whatever happens; on a fixed-step run that is exactly ``rng.standard_normal((N, 2))``
+per step, the draw the rules made before this module existed.
+
+**Rejection with memory.** When the scheduler rejects an attempted step (``reject``), every
+value drawn during the attempt is kept as a *knot* (t1, ids, values): knowledge of the path's
+future. A later request that ends before a knot is sampled from the process's bridge,
+conditioned on the last known value and on the knot; one that ends on a knot returns it; one
+that ends past it starts from it (the process is Markov). A rejected step therefore never
+throws away a random value it drew: the accepted path is a sample of the same process,
+whatever the steps (Rackauckas & Nie 2017's rejection sampling with memory, for Gaussian
+Markov processes; with the exact transition the OU statistics do not depend on the step).
+``accept(t)`` drops the knots at or before the accepted time.
+
+Knots are keyed by cell id, so division and removal between steps need no bookkeeping: a
+daughter (a new id) draws afresh; a removed cell's knots expire with their time.
+
+The state (the knots) is part of a checkpoint (``state`` / ``load``), so a resumed run
+continues bit-identically.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+TIME_EPS = 1e-12  # relative: two times closer than this (in hr, scaled by 1 + |t|) are one
+
+
+def _same(a: float, b: float) -> bool:
+    return abs(a - b) <= TIME_EPS * (1.0 + abs(a) + abs(b))
+
+
+class _Knot:
+    """Values of one path at time ``t`` for the cells ``ids`` (sorted)."""
+
+    __slots__ = ("t", "ids", "values")
+
+    def __init__(self, t: float, ids: np.ndarray, values: np.ndarray):
+        order = np.argsort(ids, kind="stable")
+        self.t = float(t)
+        self.ids = np.ascontiguousarray(ids[order], dtype=np.int64)
+        self.values = np.ascontiguousarray(values[order], dtype=np.float64)
+
+    def lookup(self, ids: np.ndarray):
+        """(mask of ``ids`` this knot holds, their values; rows of ``ids`` order)."""
+        pos = np.searchsorted(self.ids, ids)
+        pos[pos >= len(self.ids)] = 0
+        hit = (self.ids[pos] == ids) if len(self.ids) else np.zeros(len(ids), dtype=bool)
+        return hit, self.values[pos]
+
+
+class NoisePaths:
+    """The noise paths of one run (see the module docstring)."""
+
+    def __init__(self, rng: np.random.Generator):
+        self.rng = rng
+        self._knots: dict[str, list[_Knot]] = {}
+        self._pending: dict[str, _Knot] = {}  # values drawn during the current attempt
+        self._relative: dict[str, bool] = {}  # Wiener knots are increments from the accepted time
+        self.from_knots = 0  # requests answered from knots (a diagnostic, not checkpointed)
+
+    # -- the processes ------------------------------------------------------------------------
+    def wiener(self, key: str, ids: np.ndarray, t0: float, h: float) -> np.ndarray:
+        """W(t0 + h) − W(t0) for each cell, (N, 2)."""
+        n = len(ids)
+        self._relative[key] = True
+        return self._sample(key, ids, np.zeros((n, 2)), t0, h,
+                            lambda h: np.ones_like(np.asarray(h, dtype=np.float64)),
+                            lambda h: np.asarray(h, dtype=np.float64))
+
+    def ou(self, key: str, tau: float, ids: np.ndarray, x0: np.ndarray, t0: float,
+           h: float) -> np.ndarray:
+        """η(t0 + h) for τ dη = −η dt + dW with η(t0) = ``x0``, (N, 2); exact in
+        distribution."""
+        self._relative[key] = False
+        tau = float(tau)
+
+        def rho(h):
+            return np.exp(-np.asarray(h) / tau)
+
+        def var(h):
+            return -np.expm1(-2.0 * np.asarray(h) / tau) / (2.0 * tau)
+
+        return self._sample(key, ids, np.asarray(x0, dtype=np.float64), t0, h, rho, var)
+
+    def _sample(self, key, ids, x0, t0, h, rho, var) -> np.ndarray:
+        ids = np.asarray(ids, dtype=np.int64)
+        n = len(ids)
+        z = self.rng.standard_normal((n, 2))  # always one draw per cell and component
+        knots = self._knots.get(key)
+        h = float(h)  # the step itself: (t0 + h) − t0 need not round to h
+        t1 = float(t0) + h
+        if not knots:  # the common case: nothing known beyond t0
+            if self._relative[key]:
+                out = z * math.sqrt(h)  # the same numbers as √h · ξ
+            else:
+                out = float(rho(h)) * x0 + math.sqrt(float(var(h))) * z
+        else:
+            self.from_knots += 1
+            out = self._from_knots(knots, ids, x0, float(t0), t1, z, rho, var)
+        self._pending[key] = _Knot(t1, ids, out)
+        return out
+
+    @staticmethod
+    def _from_knots(knots, ids, x0, t0, t1, z, rho, var) -> np.ndarray:
+        n = len(ids)
+        start_t = np.full(n, t0)
+        start_x = x0.copy()
+        end_t = np.full(n, np.inf)
+        end_x = np.zeros((n, 2))
+        exact = np.zeros(n, dtype=bool)
+        for k in knots:  # in time order
+            hit, vals = k.lookup(ids)
+            if not hit.any():
+                continue
+            if _same(k.t, t1):
+                exact |= hit
+                start_x[hit] = vals[hit]
+            elif k.t < t1:  # passed: the process starts afresh from it
+                start_t[hit] = k.t
+                start_x[hit] = vals[hit]
+            else:  # the first knot after t1 for these cells is the bridge's end
+                first = hit & ~np.isfinite(end_t)
+                end_t[first] = k.t
+                end_x[first] = vals[first]
+        out = np.empty((n, 2))
+        out[exact] = start_x[exact]
+        free = ~exact & ~np.isfinite(end_t)  # nothing known after t1: the transition
+        h1 = t1 - start_t
+        r1, v1 = rho(h1), var(h1)
+        out[free] = (r1 * start_x.T).T[free] + (np.sqrt(v1) * z.T).T[free]
+        bridge = ~exact & np.isfinite(end_t)  # a knot after t1: the bridge to it
+        if bridge.any():
+            b = np.flatnonzero(bridge)
+            h2 = end_t[b] - t1
+            r1b, v1b = np.broadcast_to(r1, (n,))[b], np.broadcast_to(v1, (n,))[b]
+            r2, v2 = np.broadcast_to(rho(h2), h2.shape), var(h2)
+            prec = 1.0 / v1b + r2 * r2 / v2
+            mean = ((r1b / v1b)[:, None] * start_x[b] + (r2 / v2)[:, None] * end_x[b]) \
+                / prec[:, None]
+            out[b] = mean + np.sqrt(1.0 / prec)[:, None] * z[b]
+        return out
+
+    # -- what the scheduler tells it ------------------------------------------------------------
+    def reject(self) -> None:
+        """The attempted step is rejected: what it drew becomes knowledge of the future."""
+        for key, knot in self._pending.items():
+            knots = self._knots.setdefault(key, [])
+            knots.append(knot)
+            knots.sort(key=lambda k: k.t)
+        self._pending.clear()
+
+    def accept(self, t: float) -> None:
+        """The attempted step is accepted at time ``t``: knots at or before it are spent."""
+        for key, knots in list(self._knots.items()):
+            keep = [k for k in knots if k.t > t and not _same(k.t, t)]
+            pend = self._pending.get(key)
+            if keep and self._relative.get(key) and pend is not None:
+                for k in keep:  # increments from the new accepted time
+                    hit, vals = _Knot(t, pend.ids, pend.values).lookup(k.ids)
+                    k.values = k.values - np.where(hit[:, None], vals, 0.0)
+            if keep:
+                self._knots[key] = keep
+            else:
+                del self._knots[key]
+        self._pending.clear()
+
+    @property
+    def knots(self) -> int:
+        """How many knots (remembered future values) the paths hold."""
+        return sum(len(k) for k in self._knots.values())
+
+    # -- checkpoints ----------------------------------------------------------------------------
+    def state(self) -> dict:
+        """The knots as plain data (JSON: floats round-trip exactly through ``repr``)."""
+        return {key: {"relative": self._relative.get(key, False),
+                      "knots": [{"t": k.t, "ids": k.ids.tolist(),
+                                 "values": k.values.tolist()} for k in knots]}
+                for key, knots in self._knots.items()}
+
+    def load(self, state: dict | None) -> None:
+        self._knots.clear()
+        self._pending.clear()
+        for key, path in (state or {}).items():
+            self._relative[key] = bool(path["relative"])
+            self._knots[key] = [_Knot(k["t"], np.asarray(k["ids"], dtype=np.int64),
+                                      np.asarray(k["values"], dtype=np.float64).reshape(-1, 2))
+                                for k in path["knots"]]
