@@ -6,7 +6,9 @@ the integrator at the scene's time step, and the boundary settings ``ghost_spaci
 ``alpha_radius``, ``r_offset``, the Delaunay backend and the way the tessellation is refreshed
 (``boundary.tessellation``) at the scene's time step with the reference integrator
 (``stochastic_heun``, whose own error there is small, so these rows show what the knob
-changes and not the time step's error). Each value is one *setting* (integrator, dt, extra ``--set`` items); a setting that
+changes and not the time step's error), and ``tolerance``: adaptive steps (``run.tolerance``,
+``cellsheet.stepping``) with the integrator that estimates its error, on the same axes as the
+fixed steps. Each value is one *setting* (integrator, dt, extra ``--set`` items); a setting that
 two knobs share (Euler at the scene's dt is on the dt curve and on the integrator curve) runs
 once. Every setting is measured twice:
 
@@ -49,6 +51,9 @@ import numpy as np
 from .errors import NumericalInstabilityError, SceneError
 
 DT_LADDER = (0.04, 0.02, 0.01, 0.005, 0.0025, 0.00125)  # hr, halving
+# run.tolerance (µm; velocities: tolerance / dt), adaptive steps with the first integrator
+# that estimates its error (stochastic_heun)
+TOLERANCE_LADDER = (0.03, 0.01, 0.003, 0.001)
 DETERMINISTIC_REFINEMENT = 4  # the deterministic reference runs at min(dt) / 4
 DEFAULT_HORIZON = 1.0  # hr
 DEFAULT_RUNS = 8
@@ -141,10 +146,30 @@ def _integrator(text: str) -> str:
     return str(text)
 
 
+def adaptive_integrators(registry=None) -> tuple[str, ...]:
+    """The integrators the tolerance knob runs: those that declare their orders and estimate
+    their local error (``error_estimate = True``)."""
+    if registry is None:
+        from .hooks.manager import available_rules
+
+        registry = available_rules()
+    return tuple(n for n in integrator_orders(registry)
+                 if getattr(registry[n], "error_estimate", False))
+
+
+def _tolerance_settings(v, base):
+    names = adaptive_integrators()
+    if not names:
+        raise SceneError("--knobs tolerance: no installed integrator estimates its error")
+    return [(n, Setting(n, base[1], (f"run.tolerance={v!r}",))) for n in names]
+
+
 KNOBS: dict[str, Knob] = {k.name: k for k in [
     Knob("dt", "time step, one curve per integrator",
          defaults=lambda scene: DT_LADDER, parse=_float,
          settings=lambda v, base: [(i, Setting(i, v)) for i in _integrators()]),
+    Knob("tolerance", "run.tolerance (µm): adaptive steps, their first step the scene's dt",
+         defaults=lambda scene: TOLERANCE_LADDER, parse=_float, settings=_tolerance_settings),
     Knob("integrator", "the integrator rule at the scene's dt",
          defaults=lambda scene: _integrators(), parse=_integrator,
          settings=lambda v, base: [(v, Setting(v, base[1]))]),
@@ -266,7 +291,7 @@ def plan_study(scene_path, *, overrides=(), horizon: float = DEFAULT_HORIZON,
                 raise SceneError(f"--knobs integrator: '{value}' is not an integrator rule; "
                                  f"installed: {', '.join(known)}")
             for integrator, setting in knob.settings(value, base):
-                curve = f"dt, {integrator}" if name == "dt" else name
+                curve = f"{name}, {integrator}" if name in ("dt", "tolerance") else name
                 rows.append(Row(name, value, curve, setting))
     if not rows:
         raise SceneError("--knobs: nothing to measure")
@@ -281,14 +306,30 @@ def plan_study(scene_path, *, overrides=(), horizon: float = DEFAULT_HORIZON,
         cls = registry.get(cfg.name)
         if cls is not None and any(hasattr(cls, h) for h in DIVISION_HOOKS + (NOISE_HOOK,)):
             off.append(f"rules.{cfg.name}.enabled=false")
+    # the stochastic reference advances its noise by the exact transition where a rule offers
+    # one (ou_noise: Euler-Maruyama's stationary variance is off by dt/2τ, 0.8 % at the
+    # reference's τ = 0.08 hr and dt = 0.00125 hr): it stands for the model, not for a scheme
+    exact = tuple(f"rules.{cfg.name}.scheme='exact'" for cfg in scene.active_rules()
+                  if "exact" in _scheme_choices(registry.get(cfg.name)))
     plan = Plan(str(scene_path), overrides, float(horizon), int(runs), rows, integ[0], base[1],
                 Setting(reference, dt_min / DETERMINISTIC_REFINEMENT),
-                Setting(reference, dt_min), run_seeds(scene.run.seed, runs),
+                Setting(reference, dt_min, exact), run_seeds(scene.run.seed, runs),
                 tuple(off))
+    if all(r.setting != plan.stochastic_reference for r in rows):  # its own row
+        plan.rows.append(Row("reference", dt_min, "reference", plan.stochastic_reference))
     for s in plan.settings:  # validate every scene now, not after an hour of runs
         setting_scene(plan, s, deterministic=False, registry=registry)
         setting_scene(plan, s, deterministic=True, registry=registry)
     return plan
+
+
+def _scheme_choices(cls) -> tuple:
+    """The values a rule's ``scheme`` parameter takes (none: no such parameter)."""
+    params = getattr(cls, "Params", None)
+    if params is None or not attrs.has(params):
+        return ()
+    field = attrs.fields_dict(params).get("scheme")
+    return tuple((field.metadata or {}).get("choices") or ()) if field is not None else ()
 
 
 def setting_overrides(plan: Plan, setting: Setting, deterministic: bool) -> list[str]:
@@ -321,6 +362,8 @@ class Measured:
     height: float = math.nan
     wall_run: float = math.nan  # mean s per stochastic run
     cpu_run: float = math.nan  # mean CPU s per stochastic run
+    attempts: float = math.nan  # steps tried (accepted + rejected) of the deterministic run
+    attempts_run: float = math.nan  # mean steps tried per stochastic run
     observables: dict | None = None  # name -> (runs, ...) array
 
 
@@ -332,10 +375,26 @@ def _steps(plan: Plan, setting: Setting) -> int:
     return int(round(plan.horizon / setting.dt))
 
 
-def run_deterministic(plan: Plan, setting: Setting, registry=None) -> Measured:
+def _attempts(sim) -> int:
+    """Steps tried: accepted and rejected on adaptive steps, else the steps."""
+    if sim.tolerance is None:
+        return sim.step_index
+    return sim.steps_taken + sim.steps_rejected
+
+
+def _simulation(scene, seed=None, registry=None):
+    """A study's simulation, with the stability limit a prepared run has (adaptive steps),
+    analysed before its clock starts."""
+    from .runner import set_stability_limit
     from .scheduler import Simulation
 
-    sim = Simulation(setting_scene(plan, setting, True, registry))
+    sim = Simulation(scene, seed=seed, registry=registry)
+    set_stability_limit(sim, registry)
+    return sim
+
+
+def run_deterministic(plan: Plan, setting: Setting, registry=None) -> Measured:
+    sim = _simulation(setting_scene(plan, setting, True, registry), registry=registry)
     start, cpu = time.perf_counter(), time.process_time()
     try:
         sim.run(_steps(plan, setting))
@@ -344,7 +403,8 @@ def run_deterministic(plan: Plan, setting: Setting, registry=None) -> Measured:
                         cpu=time.process_time() - cpu)
     wall, cpu = time.perf_counter() - start, time.process_time() - cpu
     return Measured(wall=wall, cpu=cpu, ids=sim.tissue.ids.copy(),
-                    position=sim.tissue.position.copy(), height=sim.boundary.height)
+                    position=sim.tissue.position.copy(), height=sim.boundary.height,
+                    attempts=_attempts(sim))
 
 
 def final_observables(sim) -> dict[str, np.ndarray]:
@@ -360,26 +420,26 @@ def final_observables(sim) -> dict[str, np.ndarray]:
 
 
 def run_stochastic(plan: Plan, setting: Setting, registry=None
-                   ) -> tuple[str, float, float, dict | None]:
-    """Status, mean wall and CPU seconds per run, observables (runs, ...) of one setting."""
-    from .scheduler import Simulation
-
+                   ) -> tuple[str, float, float, dict | None, float]:
+    """Status, mean wall and CPU seconds per run, observables (runs, ...) and the mean steps
+    tried per run of one setting."""
     scene = setting_scene(plan, setting, False, registry)
     values = {k: [] for k in OBSERVABLES}
-    walls, cpus = [], []
+    walls, cpus, tried = [], [], []
     for seed in plan.seeds:
-        sim = Simulation(scene, seed=seed)
+        sim = _simulation(scene, seed=seed, registry=registry)
         start, cpu = time.perf_counter(), time.process_time()
         try:
             sim.run(_steps(plan, setting))
         except NumericalInstabilityError as exc:
-            return f"unstable (seed {seed}): {exc}", math.nan, math.nan, None
+            return f"unstable (seed {seed}): {exc}", math.nan, math.nan, None, math.nan
         walls.append(time.perf_counter() - start)
         cpus.append(time.process_time() - cpu)
+        tried.append(_attempts(sim))
         for k, v in final_observables(sim).items():
             values[k].append(v)
     return "ok", float(np.mean(walls)), float(np.mean(cpus)), \
-        {k: np.array(v, dtype=np.float64) for k, v in values.items()}
+        {k: np.array(v, dtype=np.float64) for k, v in values.items()}, float(np.mean(tried))
 
 
 def strong_error(m: Measured, ref: Measured) -> float:
@@ -472,9 +532,9 @@ def run_study(plan: Plan, *, registry=None, quiet: bool = True) -> Study:
                          f"failed: {det_ref.status}")
     sto_settings = [s for s in settings if s != plan.deterministic_reference]
     for k, s in enumerate(sto_settings, 1):
-        status, wall_run, cpu_run, obs = run_stochastic(plan, s, registry)
+        status, wall_run, cpu_run, obs, tried = run_stochastic(plan, s, registry)
         m = measured[s]
-        m.wall_run, m.cpu_run, m.observables = wall_run, cpu_run, obs
+        m.wall_run, m.cpu_run, m.observables, m.attempts_run = wall_run, cpu_run, obs, tried
         if status != "ok" and m.status == "ok":
             m.status = status
         _say(quiet, f"[{k}/{len(sto_settings)}] {plan.runs} runs {s.label()}: "
@@ -491,7 +551,8 @@ def run_study(plan: Plan, *, registry=None, quiet: bool = True) -> Study:
                "set": " ".join(row.setting.set), "status": m.status,
                "wall_seconds": m.wall, "cpu_seconds": m.cpu,
                "strong_error": strong_error(m, det_ref), "runs": plan.runs,
-               "wall_seconds_run": m.wall_run, "cpu_seconds_run": m.cpu_run}
+               "wall_seconds_run": m.wall_run, "cpu_seconds_run": m.cpu_run,
+               "attempts": m.attempts, "attempts_run": m.attempts_run}
         is_ref = row.setting == plan.stochastic_reference
         for name in OBSERVABLES:
             if m.observables is None or is_ref:
@@ -546,7 +607,25 @@ def recommend(table: list[dict], plan: Plan) -> dict:
                 "cpu_seconds_run": best[f"{TIME_COLUMN}_run"],
                 "time_vs_scene_dt": best[f"{TIME_COLUMN}_run"] / base_wall
                 if base_wall == base_wall else math.nan}
-    for knob in {r["knob"] for r in table} - {"dt"}:
+    fixed = [r for r in table if r["knob"] == "dt" and inside_spread(r)]
+    cheapest = min(fixed, key=lambda r: r[f"{TIME_COLUMN}_run"]) if fixed else None
+    adaptive = [r for r in table if r["knob"] == "tolerance" and inside_spread(r)]
+    if adaptive:
+        # the loosest tolerance inside the spread, against the cheapest fixed step inside it
+        best = max(adaptive, key=lambda r: r["value"])
+        rec = {"tolerance": best["value"], "integrator": best["integrator"],
+               "cpu_seconds_run": best[f"{TIME_COLUMN}_run"],
+               "attempts_run": best["attempts_run"]}
+        if cheapest is not None:
+            rec.update({"cheapest_fixed": f"{cheapest['integrator']} dt={cheapest['dt']:g}",
+                        "cheapest_fixed_cpu_seconds_run": cheapest[f"{TIME_COLUMN}_run"],
+                        "cpu_vs_cheapest_fixed": best[f"{TIME_COLUMN}_run"]
+                        / cheapest[f"{TIME_COLUMN}_run"]})
+        out["tolerance"] = rec
+    elif any(r["knob"] == "tolerance" for r in table):
+        out["tolerance"] = {"tolerance": None, "note": "no tolerance measured keeps every "
+                                                       "weak error inside the spread"}
+    for knob in {r["knob"] for r in table} - {"dt", "tolerance"}:
         ok = [r for r in table if r["knob"] == knob and inside_spread(r)]
         if ok:
             best = min(ok, key=lambda r: r[f"{TIME_COLUMN}_run"])
@@ -556,7 +635,8 @@ def recommend(table: list[dict], plan: Plan) -> dict:
 
 # -- output ----------------------------------------------------------------------------------
 CSV_COLUMNS = (["knob", "value", "integrator", "dt", "set", "status", "wall_seconds",
-                "cpu_seconds", "strong_error", "runs", "wall_seconds_run", "cpu_seconds_run"]
+                "cpu_seconds", "strong_error", "runs", "wall_seconds_run", "cpu_seconds_run",
+                "attempts", "attempts_run"]
                + [f"{n}_{k}" for n in OBSERVABLES
                   for k in ("error", "ci", "spread", "within_noise")]
                + ["reference"])
@@ -621,7 +701,8 @@ def write_png(study: Study, path) -> Path:
             idx.sort(key=lambda i: xs[i])
             if not idx:
                 continue
-            marker = "o" if curve.startswith("dt") else "s"
+            marker = "o" if curve.startswith("dt") else "^" if curve.startswith("tol") \
+                else "s"
             ax.plot([xs[i] for i in idx], [ys[i] for i in idx], marker=marker, ms=5,
                     color=cmap(k % 10), label=curve, lw=1.2)
             for i in idx:

@@ -484,6 +484,14 @@ def _accuracy(args) -> int:
             elif any(r["knob"] == "dt" and r["integrator"] == name for r in study.table):
                 print(f"{name}: no dt measured keeps every weak error inside the ensemble "
                       f"spread")
+        tol = study.recommendation.get("tolerance")
+        if tol and tol.get("tolerance") is not None:
+            vs = (f", {tol['cpu_vs_cheapest_fixed']:.2f} x the CPU per run of the cheapest fixed "
+                  f"step inside it ({tol['cheapest_fixed']})" if "cheapest_fixed" in tol else "")
+            print(f"run.tolerance: loosest inside the ensemble spread {tol['tolerance']:g} µm "
+                  f"({tol['integrator']}, {tol['attempts_run']:.0f} steps tried per run){vs}")
+        elif tol:
+            print(f"run.tolerance: {tol['note']}")
         print(f"{len(study.table)} rows in {study.seconds:.0f} s: "
               + ", ".join(str(p) for p in written))
     return 0

@@ -105,7 +105,7 @@ def prepare_run(scene, *, output=None, overwrite: bool = False, rules: Iterable 
         obs = [writer, ckpt] + obs
     try:
         sim = Simulation(scene, rules=rules, observers=obs, seed=seed, registry=registry)
-        _set_stability_limit(sim, registry, rules)
+        set_stability_limit(sim, registry, rules)
     except BaseException:
         if writer is not None:
             writer.release()
@@ -113,7 +113,7 @@ def prepare_run(scene, *, output=None, overwrite: bool = False, rules: Iterable 
     return Run(sim, writer, ckpt)
 
 
-def _set_stability_limit(sim, registry=None, rules=()) -> None:
+def set_stability_limit(sim, registry=None, rules=()) -> None:
     """An adaptive run's step bound from the scene check (``stability_cap``); a scene the
     check cannot analyse runs without it (its error estimate still bounds the step)."""
     if sim.tolerance is None or sim.stability_limit is not None:
@@ -187,7 +187,7 @@ def resume_run(path, *, steps: int | None = None, registry: dict | None = None,
                          observers=[writer, ckpt, *observers])
         if state is not None:
             sim.load_state(state)
-        _set_stability_limit(sim, registry)
+        set_stability_limit(sim, registry)
     except BaseException:
         writer.release()
         raise

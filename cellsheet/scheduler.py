@@ -91,6 +91,7 @@ class Simulation:
         self.steps_taken = 0  # accepted steps (tolerance runs)
         self.steps_rejected = 0
         self._t = 0.0  # the clock of a tolerance run (fixed steps: step_index · dt)
+        self.last_dt = self.dt  # the last accepted step (error estimates from history)
         self._on_tick = True  # a tolerance run's state lies on a tick of run.dt
         self._horizon: int | None = None  # the tick sim.run stops at
         self._error = None  # (position, velocity) error estimates of the current attempt
@@ -419,7 +420,7 @@ class Simulation:
                     f"tolerance at run.dt_min = {run.dt_min:g} hr; loosen run.tolerance or "
                     f"lower run.dt_min", step=self.step_index + 1)
             if guard is not None:
-                ctl.h, ctl.after_reject = h * _stepping.GUARD_SHRINK, True
+                ctl.guarded(h)
             else:
                 ctl.rejected(h, err)
             if rejected > MAX_SUBSTEPS:
@@ -432,6 +433,7 @@ class Simulation:
                                                        end_tick - 1)
         self.noise.accept(self._t)
         ctl.accepted(h, err)
+        self.last_dt = h
         self.steps_taken += 1
         st = self.step_stats
         st["time"].append(self._t)
@@ -886,6 +888,7 @@ class Simulation:
             ctl = self.controller
             state["adaptive"] = {
                 "time": self._t, "on_tick": self._on_tick, "steps_taken": self.steps_taken,
+                "last_dt": self.last_dt,
                 "steps_rejected": self.steps_rejected,
                 "controller": None if ctl is None else ctl.state(),
                 "stability_limit": None if self.stability_limit is None
@@ -908,6 +911,7 @@ class Simulation:
         if adaptive is not None and self.tolerance is not None:
             self._t = float(adaptive["time"])
             self._on_tick = bool(adaptive["on_tick"])
+            self.last_dt = float(adaptive["last_dt"])
             self.steps_taken = int(adaptive["steps_taken"])
             self.steps_rejected = int(adaptive["steps_rejected"])
             if adaptive.get("stability_limit") is not None:

@@ -21,7 +21,9 @@ controller picks the next step from it.
   oscillation, which is the regime of a stiff, compressed sheet. After a rejection the next
   accepted step may not grow (max_factor = 1 for it).
 - **Bounds.** ``run.dt_min`` (below it the tolerance is declared unreachable, one line),
-  ``run.dt_max``, and ``sim.stability_limit``: the stability limit of the scene's stiffest
+  ``run.dt_max``, the displacement guard (a step it refuses is retried at half, and the
+  steps stay below 0.9 of it, a bound relaxed by 1 % per accepted step), and
+  ``sim.stability_limit``: the stability limit of the scene's stiffest
   mode from the scene check (``cellsheet.stability.stability_cap``: the fastest lattice mode
   at the initial density and at A*, the wall), times ``STABILITY_SAFETY``. A run prepared by
   ``cellsheet.runner`` (``cellsheet run``, ``prepare_run``, ``resume_run``) has it; a
@@ -43,6 +45,8 @@ BETA = 0.08  # PI: weight of the previous error
 ORDER_K = 2  # the estimate is O(h^k)
 ALPHA = 1.0 / ORDER_K - 0.75 * BETA
 GUARD_SHRINK = 0.5  # an attempt the displacement guard refuses is retried at half the step
+GUARD_MARGIN = 0.9  # and later steps stay below 0.9 of the refused one,
+GUARD_RELAX = 1.01  # a bound that relaxes by 1 % per accepted step
 
 
 @attrs.frozen
@@ -86,9 +90,18 @@ class PIController:
     h: float  # the next proposal
     err_prev: float = 1.0
     after_reject: bool = False
+    guard_limit: float = math.inf  # below the last step the displacement guard refused
 
     def propose(self) -> float:
-        return min(max(self.h, self.dt_min), self.dt_max)
+        return min(max(self.h, self.dt_min), self.dt_max, max(self.guard_limit, self.dt_min))
+
+    def guarded(self, h: float) -> None:
+        """The displacement guard refused a step of ``h``: retry at half of it, and stay
+        below it from now on (the bound is relaxed by GUARD_RELAX per accepted step, so the
+        controller probes it again now and then rather than every other step)."""
+        self.h = h * GUARD_SHRINK
+        self.guard_limit = GUARD_MARGIN * h
+        self.after_reject = True
 
     def accepted(self, h: float, err: float) -> None:
         err = max(err, 1e-10)
@@ -97,6 +110,7 @@ class PIController:
         self.h = h * min(top, max(MIN_FACTOR, factor))
         self.err_prev = max(err, 1e-4)
         self.after_reject = False
+        self.guard_limit *= GUARD_RELAX
 
     def rejected(self, h: float, err: float) -> None:
         factor = SAFETY * max(err, 1.0) ** (-1.0 / ORDER_K) if math.isfinite(err) else MIN_FACTOR
@@ -104,9 +118,12 @@ class PIController:
         self.after_reject = True
 
     def state(self) -> dict:
-        return {"h": self.h, "err_prev": self.err_prev, "after_reject": self.after_reject}
+        return {"h": self.h, "err_prev": self.err_prev, "after_reject": self.after_reject,
+                "guard_limit": None if math.isinf(self.guard_limit) else self.guard_limit}
 
     def load(self, state: dict) -> None:
         self.h = float(state["h"])
         self.err_prev = float(state["err_prev"])
         self.after_reject = bool(state["after_reject"])
+        limit = state.get("guard_limit")
+        self.guard_limit = math.inf if limit is None else float(limit)

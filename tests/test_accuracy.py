@@ -24,7 +24,8 @@ LADDER = "dt=0.02,0.01,0.005,0.0025"
 @pytest.fixture(scope="module")
 def study(tmp_path_factory):
     plan = plan_study(SCENE, overrides=SMALL, horizon=0.2, runs=3,
-                      knobs=parse_knobs([LADDER, "boundary.ghost_spacing=1,2"]))
+                      knobs=parse_knobs([LADDER, "boundary.ghost_spacing=1,2",
+                                         "tolerance=0.01"]))
     s = run_study(plan)
     out = tmp_path_factory.mktemp("accuracy")
     write_outputs(s, out)
@@ -60,7 +61,9 @@ def test_csv_has_one_row_per_knob_value_and_every_column(study):
         rows = list(csv.reader(fh))
     assert tuple(rows[0]) == tuple(CSV_COLUMNS)
     body = [dict(zip(rows[0], r)) for r in rows[1:]]
-    assert len(body) == 4 * 3 + 2  # four dt for each of three integrators, two spacings
+    # four dt for each of three integrators, two spacings, the reference (Heun at the finest
+    # dt with the noise's exact transition)
+    assert len(body) == 4 * 3 + 2 + 1 + 2  # and one tolerance for each of two integrators
     assert [r["knob"] for r in body].count("boundary.ghost_spacing") == 2
     for r in body:
         assert r["status"] == "ok"
@@ -69,12 +72,32 @@ def test_csv_has_one_row_per_knob_value_and_every_column(study):
         assert float(r["strong_error"]) > 0
     ref = [r for r in body if r["reference"] == "stochastic"]
     assert len(ref) == 1 and ref[0]["integrator"] == "stochastic_heun" and \
-        float(ref[0]["dt"]) == 0.0025
+        float(ref[0]["dt"]) == 0.0025 and ref[0]["knob"] == "reference" and \
+        "scheme='exact'" in ref[0]["set"]
     coarse = next(r for r in body if r["integrator"] == "euler_maruyama" and r["dt"] == "0.02")
     for name in ("mean_speed", "border", "area_profile", "hexatic_profile"):
         assert float(coarse[f"{name}_ci"]) > 0 and float(coarse[f"{name}_spread"]) > 0
     assert (out / "accuracy.png").stat().st_size > 10_000
     assert (out / "summary.json").exists()
+
+
+def test_tolerance_rows_are_adaptive_runs_on_the_same_axes(study):
+    """The tolerance knob runs each integrator with an error estimate; its rows carry the
+    steps tried, and the recommendation compares the loosest tolerance inside the spread
+    with the cheapest fixed step inside it."""
+    s, _ = study
+    rows = [r for r in s.table if r["knob"] == "tolerance"]
+    assert sorted(r["integrator"] for r in rows) == ["semi_implicit_euler", "stochastic_heun"]
+    for r in rows:
+        assert r["status"] == "ok" and r["set"] == "run.tolerance=0.01"
+        # 0.2 hr in steps the controller chose: fewer than the 20 of the scene's dt
+        assert 2 <= r["attempts_run"] < 20 and np.isfinite(r["strong_error"])
+    fixed = {r["attempts_run"] for r in s.table if r["knob"] == "dt" and r["dt"] == 0.01}
+    assert fixed == {20.0}
+    rec = s.recommendation["tolerance"]
+    if rec.get("tolerance") is not None and "cheapest_fixed" in rec:
+        assert rec["cpu_vs_cheapest_fixed"] == pytest.approx(
+            rec["cpu_seconds_run"] / rec["cheapest_fixed_cpu_seconds_run"])
 
 
 def test_weak_error_tells_a_real_difference_from_noise():
@@ -137,9 +160,10 @@ def test_cli_writes_the_study(tmp_path, capsys):
         ("dt", "0.01", "stochastic_heun"),
         ("boundary.tessellation", "track", "stochastic_heun"),
         ("boundary.tessellation", "insert", "stochastic_heun"),
-        ("boundary.tessellation", "rebuild", "stochastic_heun")]
+        ("boundary.tessellation", "rebuild", "stochastic_heun"),
+        ("reference", "0.01", "stochastic_heun")]  # at the finest dt, exact noise
     # the three ways of refreshing the tessellation give the same tessellation
-    assert len({r["strong_error"] for r in rows[6:]}) == 1
+    assert len({r["strong_error"] for r in rows[6:9]}) == 1
     assert (out / "accuracy.png").exists()
 
 

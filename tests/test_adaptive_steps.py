@@ -166,8 +166,10 @@ def test_stable_dt_is_where_heuns_spectral_radius_reaches_one():
 
 # -- in a run -------------------------------------------------------------------------------------
 def test_tolerance_needs_an_integrator_with_an_error_estimate():
-    scene = load_scene(REFERENCE, ["run.tolerance=0.01", "output.path="])
-    with pytest.raises(SceneError, match="run.tolerance.*semi_implicit_euler"):
+    scene = load_scene(REFERENCE, ["run.tolerance=0.01", "output.path=",
+                                   "rules.semi_implicit_euler.enabled=false",
+                                   "rules.euler_maruyama.enabled=true"])
+    with pytest.raises(SceneError, match="run.tolerance.*euler_maruyama"):
         Simulation(scene)
     with pytest.raises(SceneError, match="run.adaptive"):
         Simulation(small("run.tolerance=0.01", "run.adaptive=true"))
@@ -197,7 +199,7 @@ def test_frames_land_on_their_times_and_divisions_on_accepted_states(tmp_path):
 
 def _forced(extra=()):
     # the displacement guard refuses every step that moves a cell by more than 10 % of a
-    # radius: the controller grows into it again and again, so a third of the attempts are
+    # radius: the controller grows into it again and again, so one attempt in seven is
     # rejected
     return small("run.tolerance=0.01", "run.max_step_fraction=0.1", "run.steps=120",
                  "output.every=40", "output.checkpoint_every=40", *extra, columns=8, rows=8)
@@ -206,8 +208,8 @@ def _forced(extra=()):
 def test_forced_rejections_rerun_and_resume_bit_identically(tmp_path):
     full = prepare_run(_forced(), output=tmp_path / "full.h5")
     full.execute()
-    assert full.sim.steps_rejected > 20  # rejections happened
-    assert full.sim.noise.from_knots > 20  # and their retries bridged what they had drawn
+    assert full.sim.steps_rejected > 15  # rejections happened
+    assert full.sim.noise.from_knots > 15  # and their retries bridged what they had drawn
     again = prepare_run(_forced(), output=tmp_path / "again.h5")
     again.execute()
     half = prepare_run(_forced(["run.steps=80"]), output=tmp_path / "half.h5")
@@ -241,7 +243,7 @@ def test_ou_statistics_of_a_run_with_forced_rejections():
 
     sim.add_rule(Eta())
     sim.run(100)
-    assert sim.steps_rejected > 20
+    assert sim.steps_rejected > 15 and sim.noise.from_knots > 15
     var = 0.5 / tau
     ticks = (20, 40, 60, 80, 100)  # 0.2 hr = 2τ apart
     ids = sorted(set.intersection(*(set(seen[k]) for k in ticks)))  # cells there throughout

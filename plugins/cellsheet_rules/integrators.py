@@ -70,6 +70,17 @@ class SemiImplicitEuler(Rule):
     reads = frozenset({"position", "velocity"})
     orders = {"deterministic": 1.0, "stochastic": 1.0}
     motility_optional = True  # dm=None: the run does not integrate motility; leave it as is
+    # run.tolerance: an estimate of the local error with no extra drift evaluation. The
+    # position's is exact to leading order, h²/2 · dv (x moves with the new velocity); the
+    # velocity's, h²/2 · d(dv)/dt, takes d(dv)/dt from the drift of the previous accepted
+    # step (column "drift_prev", kept on adaptive runs only; a cell without one, at the first
+    # step or just born, counts no velocity error)
+    error_estimate = True
+
+    @hookimpl
+    def cellsheet_setup(self, sim, tissue):
+        if sim.wants_error:
+            tissue.add_column("drift_prev", (2,), np.float64, np.nan)
 
     @staticmethod
     def oscillator_step(alpha, omega2, dt):
@@ -78,7 +89,14 @@ class SemiImplicitEuler(Rule):
         return np.array([[1.0 - omega2 * dt * dt, dt * damp], [-omega2 * dt, damp]])
 
     @hookimpl
-    def cellsheet_integrate(self, tissue, dv, dm, dt):
+    def cellsheet_integrate(self, sim, tissue, dv, dm, dt):
+        if sim.wants_error:
+            prev = tissue["drift_prev"]
+            known = np.isfinite(prev[:, 0])[:, None]
+            ev = np.where(known, (dv - np.where(known, prev, 0.0)) * (0.5 * dt * dt
+                                                                      / sim.last_dt), 0.0)
+            sim.report_error(0.5 * dt * dt * dv, ev)
+            tissue["drift_prev"] = dv  # undone with the rest of the state if rejected
         v = tissue.velocity
         v += dv * dt
         tissue.position += v * dt
