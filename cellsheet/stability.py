@@ -285,6 +285,8 @@ class Report:
     findings: tuple[Finding, ...]
     notes: tuple[str, ...] = ()
     seconds: float = 0.0
+    # (integrator, its largest stable dt for the stiffest mode, that mode): adaptive steps
+    step_limits: tuple[tuple[str, float, str], ...] = ()
 
     def unstable(self, integrator: str | None = None) -> list[Finding]:
         """The findings of ``integrator`` (default: the scene's own)."""
@@ -369,6 +371,15 @@ class Report:
         if rest:
             out.append("other integrators at this dt:")
             out.extend(f.line() for f in rest)
+        if self.step_limits:
+            out.append("")
+            out.append(f"largest stable dt for the stiffest mode (adaptive steps, run.tolerance, "
+                       f"stay below {STABILITY_SAFETY:g} of it):")
+            width = max(len(n) for n, _, _ in self.step_limits) + 2
+            for name, dt, what in self.step_limits:
+                own = "   (the scene's)" if name == self.integrator else ""
+                value = "none up to 10 hr" if math.isinf(dt) else f"{dt:.4g} hr ({what})"
+                out.append(f"  {name:<{width}}{value}{own}")
         return out
 
     def __str__(self) -> str:
@@ -559,12 +570,23 @@ def check_scene(scene, *, rules: Iterable = (), registry: dict | None = None,
             rho = spectral_radius(step, alpha1, m.omega2, dt)
             if rho > STABLE:
                 findings.append(Finding(name, m, m.omega2, lim, rho, math.log(rho) / dt, dt))
+    step_limits = []
+    for name, step in integrators:
+        if step is None:
+            continue
+        best, what = math.inf, ""
+        for m in modes:
+            if m.omega2:
+                lim = stable_dt(step, alpha1, m.omega2)
+                if lim < best:
+                    best, what = lim, f"{_short(m)}, ω² = {_w2(m.omega2)}"
+        step_limits.append((name, best, what))
     return Report(source=scene.source or "<scene>", dt=dt, integrator=own_name, alpha1=alpha1,
                   initial_area=area0, equilibrium_area=equilibrium, regime=regime,
                   pair_rules=tuple(n for n, _ in pairs), not_analysed=tuple(other),
                   walls=tuple(n for n, _ in walls), modes=tuple(modes), limits=tuple(limits),
                   findings=tuple(findings), notes=tuple(notes),
-                  seconds=time.perf_counter() - start)
+                  seconds=time.perf_counter() - start, step_limits=tuple(step_limits))
 
 
 class _Skip(Exception):
@@ -641,29 +663,7 @@ def stability_cap(scene, registry=None, rules=()) -> tuple[float, str]:
 
 def _stability_cap(plain, registry, rules) -> tuple[float, str]:
     report = check_scene(plain, rules=rules, registry=registry, numeric="near")
-    modes = [m for m in report.modes if m.omega2]
-    if not modes:
-        return math.inf, "no mode analysed"
-    step = _own_step(plain, registry, rules)
-    if step is None:
-        return math.inf, f"{report.integrator} has no oscillator_step"
-    best, what = math.inf, ""
-    for m in modes:
-        lim = stable_dt(step, report.alpha1, m.omega2)
-        if lim < best:
-            best, what = lim, m.label.format(w=f"{m.omega2:.4g} hr⁻²")
-    return STABILITY_SAFETY * best, what
-
-
-def _own_step(scene, registry, rules):
-    from .hooks.manager import available_rules, resolve
-
-    registry = available_rules() if registry is None else registry
-    for rule in rules:
-        if hasattr(rule, "cellsheet_integrate"):
-            return getattr(rule, "oscillator_step", None)
-    for cfg in scene.active_rules():
-        cls = resolve(registry, cfg.name, cfg.provider)
-        if cls is not None and hasattr(cls, "cellsheet_integrate"):
-            return getattr(cls, "oscillator_step", None)
-    return None
+    for name, dt, what in report.step_limits:
+        if name == report.integrator:
+            return STABILITY_SAFETY * dt, what
+    return math.inf, f"{report.integrator} has no oscillator_step"

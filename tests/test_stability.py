@@ -9,6 +9,8 @@ import re
 from pathlib import Path
 
 import attrs
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 from scipy.optimize import brentq
@@ -90,7 +92,9 @@ def test_the_steps_are_what_the_integrators_do():
         t = Tissue()
         x, v = t.position[0, 0], t.velocity[0, 0]
         dv = -alpha * t.velocity - w2 * t.position
-        rule.cellsheet_integrate(t, dv, np.zeros((1, 2)), dt)
+        rule.cellsheet_integrate(tissue=t, dv=dv, dm=np.zeros((1, 2)), dt=dt,
+                                 **({"sim": SimpleNamespace(wants_error=False)}
+                                    if isinstance(rule, SemiImplicitEuler) else {}))
         expect = rule.oscillator_step(alpha, w2, dt) @ [x, v]
         assert [t.position[0, 0], t.velocity[0, 0]] == pytest.approx(expect, rel=1e-12)
 
