@@ -7,10 +7,9 @@ from __future__ import annotations
 import math
 import re
 from pathlib import Path
-
-import attrs
 from types import SimpleNamespace
 
+import attrs
 import numpy as np
 import pytest
 from scipy.optimize import brentq
