@@ -274,3 +274,36 @@ def test_a_stiff_sheet_adaptive_stays_stable_where_the_fixed_step_of_equal_cost_
     fixed = Simulation(small(f"run.dt={mean_dt}", *stiff))
     with pytest.raises(NumericalInstabilityError):
         fixed.run(int(round(1.0 / mean_dt)))
+
+
+def test_a_run_stopped_between_ticks_resumes_bit_identically(tmp_path):
+    """A stop request lands between two ticks of run.dt: the checkpoint holds that state (off
+    the frames' grid), and the resumed run equals the uninterrupted one, /steps included."""
+    from cellsheet.errors import Interrupted
+    from cellsheet.hooks import hookimpl
+
+    class StopOnce:
+        name, reads = "stop_once", frozenset()  # no `every`: after every accepted step
+
+        def __init__(self):
+            self.seen = 0
+
+        @hookimpl
+        def cellsheet_observe(self, sim):
+            self.seen += 1
+            if self.seen == 25 and not sim._on_tick:
+                sim.stop_requested = "test"
+
+    full = prepare_run(_forced(), output=tmp_path / "full.h5")
+    full.execute()
+    stop = StopOnce()
+    cut = prepare_run(_forced(), output=tmp_path / "cut.h5", observers=[stop])
+    with pytest.raises(Interrupted):
+        cut.execute()
+    assert cut.sim.step_index < 120 and not cut.sim._on_tick  # stopped off the grid
+    resumed = resume_run(tmp_path / "cut.h5")
+    resumed.execute()
+    with h5py.File(tmp_path / "full.h5", "r") as a, h5py.File(tmp_path / "cut.h5", "r") as b:
+        for name in ("frames/time", "cells/id", "cells/position", "cells/velocity",
+                     "steps/time", "steps/dt", "steps/error", "steps/rejected"):
+            np.testing.assert_array_equal(a[name][:], b[name][:], err_msg=name)

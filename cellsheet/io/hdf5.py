@@ -296,13 +296,23 @@ class FrameWriter(Rule):
             self._append(f["frames/vertex_offset"], [f["vertices"].shape[0]])
             self._append(f["cells/vertex_count"], poly.count)
             self._append(f["vertices"], poly.vertices)
-        if "steps" in f:  # the accepted steps since the last frame
-            stats, k = sim.step_stats, self._stats_written
-            for name in STEP_FIELDS:
-                self._append(f["steps/" + name], stats[name][k:])
-            self._stats_written = len(stats["time"])
+        self._write_steps(sim)
         f.flush()
         self._last_step = sim.step_index
+
+    def _write_steps(self, sim) -> None:
+        """The accepted steps not yet in /steps (adaptive runs; with each frame and before
+        each checkpoint, so a resume finds every step up to its checkpoint)."""
+        f = self.file
+        if f is None or "steps" not in f:
+            return
+        stats, k = sim.step_stats, self._stats_written
+        for name in STEP_FIELDS:
+            self._append(f["steps/" + name], stats[name][k:])
+        self._stats_written = len(stats["time"])
+
+    def write_steps(self, sim) -> None:
+        self.guarded(self._write_steps, sim)
 
     @hookimpl
     def cellsheet_finish(self, sim):
