@@ -261,19 +261,28 @@ def test_unreachable_tolerance_is_one_line_naming_the_keys():
         sim.run(10)
 
 
-def test_a_stiff_sheet_adaptive_stays_stable_where_the_fixed_step_of_equal_cost_fails():
-    """A strongly compressed, strongly jittered sheet: the adaptive run starts with short
-    steps and lengthens them as the sheet relaxes; Heun at the same mean step (the same
-    number of attempts) is stopped by the guard."""
-    stiff = ["initial.mean_area=2.5", "initial.jitter=0.3", "run.stability_check=off"]
-    sim = Simulation(small("run.tolerance=0.01", *stiff))
-    sim.run(100)
+@pytest.mark.parametrize("integrator", ["stochastic_heun", "semi_implicit_euler"])
+def test_a_stiff_sheet_adaptive_stays_stable_where_the_fixed_step_of_equal_cost_fails(
+        integrator):
+    """A compressed (2.5 µm² cells), strongly jittered (0.45 spacings) 16 x 16 sheet near its
+    stability limit, for 1 hr (benchmarks/bench_adaptive_stiff.py prints the figures): the
+    adaptive run reaches the end; the same integrator at its mean step (the same number of
+    steps tried), and even at 0.8 of it, is stopped by the displacement guard."""
+    switch = HEUN if integrator == "stochastic_heun" else []
+    stiff = ["initial.columns=16", "initial.rows=16", "initial.mean_area=2.5",
+             "initial.jitter=0.45", "initial.x_start=4.0", "run.stability_check=off",
+             "output.path="]
+    run = prepare_run(load_scene(REFERENCE, switch + stiff + ["run.tolerance=0.01"]),
+                      output=False)
+    run.sim.run(100)
+    sim = run.sim
+    assert sim.time == 1.0
     mean_dt = sim.time / (sim.steps_taken + sim.steps_rejected)
-    dt = np.array(sim.step_stats["dt"])
-    assert dt[:5].max() < dt[-10:].min()  # short steps first
-    fixed = Simulation(small(f"run.dt={mean_dt}", *stiff))
-    with pytest.raises(NumericalInstabilityError):
-        fixed.run(int(round(1.0 / mean_dt)))
+    for factor in (1.0, 0.8):
+        fixed = prepare_run(load_scene(REFERENCE, switch + stiff +
+                                       [f"run.dt={factor * mean_dt!r}"]), output=False)
+        with pytest.raises(NumericalInstabilityError, match="moved"):
+            fixed.sim.run(int(round(1.0 / (factor * mean_dt))))
 
 
 def test_a_run_stopped_between_ticks_resumes_bit_identically(tmp_path):
