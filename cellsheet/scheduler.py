@@ -457,24 +457,12 @@ class Simulation:
         t2 = clock()
         profile["drifts"] += t2 - t1
         saved = tissue.snapshot()
-        before = tissue.position.copy()
-        self.step_start = t0
         self._error = None
-        self._whole("cellsheet_integrate", sim=self, tissue=tissue, dv=dv, dm=dm, dt=h)
-        t3 = clock()
+        before, t5 = self._update(dv, dm, h, t0, t2)
         if self._error is None:
             raise PluginError(f"the integrator reported no error estimate at step "
                               f"{self.step_index + 1} (sim.report_error); run.tolerance "
                               f"needs one")
-        self._whole("cellsheet_advance", sim=self, tissue=tissue, dt=h)
-        t4 = clock()
-        self._whole("cellsheet_constrain", sim=self, tissue=tissue, dt=h)
-        t5 = clock()
-        profile["integrate"] += t3 - t2
-        profile["advance"] += t4 - t3
-        profile["constrain"] += t5 - t4
-        self.boundary.wrap(tissue.position)
-        tissue.touch()
         ex, ev = self._error
         dx = tissue.position - before
         height = self.boundary.height
@@ -526,19 +514,7 @@ class Simulation:
 
         adaptive = self.scene.run.adaptive and depth < self.scene.run.max_halvings
         saved = tissue.snapshot() if adaptive else None
-        before = tissue.position.copy()
-        self.step_start = t0
-        self._whole("cellsheet_integrate", sim=self, tissue=tissue, dv=dv, dm=dm, dt=dt)
-        t3 = clock()
-        self._whole("cellsheet_advance", sim=self, tissue=tissue, dt=dt)
-        t4 = clock()
-        self._whole("cellsheet_constrain", sim=self, tissue=tissue, dt=dt)
-        t5 = clock()
-        profile["integrate"] += t3 - t2
-        profile["advance"] += t4 - t3
-        profile["constrain"] += t5 - t4
-        self.boundary.wrap(tissue.position)
-        tissue.touch()
+        before, t5 = self._update(dv, dm, dt, t0, t2)
         try:
             self._guard(before, geo, dt)
         except NumericalInstabilityError as exc:
@@ -557,6 +533,25 @@ class Simulation:
         if adaptive or depth:
             self.noise.accept(t0 + dt)
         profile["wrap+guard"] += clock() - t5
+
+    def _update(self, dv, dm, dt: float, t0: float, t2: float):
+        """Phases 3-6 but the guard: integrate, advance, constrain (each timed from ``t2``
+        on), wrap; (positions before, the clock after)."""
+        tissue, profile, clock = self.tissue, self.profile, _time.perf_counter
+        before = tissue.position.copy()
+        self.step_start = t0
+        self._whole("cellsheet_integrate", sim=self, tissue=tissue, dv=dv, dm=dm, dt=dt)
+        t3 = clock()
+        self._whole("cellsheet_advance", sim=self, tissue=tissue, dt=dt)
+        t4 = clock()
+        self._whole("cellsheet_constrain", sim=self, tissue=tissue, dt=dt)
+        t5 = clock()
+        profile["integrate"] += t3 - t2
+        profile["advance"] += t4 - t3
+        profile["constrain"] += t5 - t4
+        self.boundary.wrap(tissue.position)
+        tissue.touch()
+        return before, t5
 
     def _drifts(self, geo: Geometry):
         """Phase 2: the summed drifts ``(dv, dm)`` on ``geo``. ``dm`` is None when the run

@@ -68,16 +68,24 @@ def oscillator_limit(step, alpha: float, dt: float) -> float:
     """The largest ω² below which ``step`` is stable (spectral radius ≤ 1) for every ω² from
     0 up; 0 when it is unstable at once, inf when stable up to ω²dt² = 10⁶."""
     grid = np.logspace(-8, 6, 281) / dt**2
-    unstable = np.flatnonzero(_radii(step, alpha, grid, dt) > STABLE)
+    return _edge(grid, _radii(step, alpha, grid, dt) <= STABLE,
+                 lambda w2: spectral_radius(step, alpha, w2, dt) <= STABLE, 1e-12)
+
+
+def _edge(grid, stable, is_stable, rtol: float) -> float:
+    """The end of the stable run that starts the increasing ``grid`` (``stable``: the
+    verdict at each point), refined by bisection with ``is_stable``; 0 when the first point
+    is unstable, inf when every one is stable."""
+    unstable = np.flatnonzero(~np.asarray(stable))
     if not len(unstable):
         return math.inf
     k = int(unstable[0])
     if k == 0:
         return 0.0
     lo, hi = grid[k - 1], grid[k]
-    while hi - lo > 1e-12 * hi:
+    while hi - lo > rtol * hi:
         mid = 0.5 * (lo + hi)
-        if spectral_radius(step, alpha, mid, dt) <= STABLE:
+        if is_stable(mid):
             lo = mid
         else:
             hi = mid
@@ -619,21 +627,11 @@ STABILITY_SAFETY = 0.8  # of the stiffest analysed mode's limit (disorder stiffe
 def stable_dt(step, alpha: float, omega2: float, dt_hi: float = 10.0) -> float:
     """The largest dt below which ``step`` (an integrator's ``oscillator_step``) keeps the
     damped oscillator x'' = −αx' − ω²x stable for every dt from 0 up (inf if up to dt_hi)."""
+    def is_stable(dt):
+        return spectral_radius(step, alpha, omega2, dt) <= STABLE
+
     grid = np.logspace(-7, math.log10(dt_hi), 141)
-    bad = [k for k, dt in enumerate(grid) if spectral_radius(step, alpha, omega2, dt) > STABLE]
-    if not bad:
-        return math.inf
-    k = bad[0]
-    if k == 0:
-        return 0.0
-    lo, hi = grid[k - 1], grid[k]
-    while hi - lo > 1e-9 * hi:
-        mid = 0.5 * (lo + hi)
-        if spectral_radius(step, alpha, omega2, mid) <= STABLE:
-            lo = mid
-        else:
-            hi = mid
-    return float(lo)
+    return _edge(grid, [is_stable(dt) for dt in grid], is_stable, 1e-9)
 
 
 _CAPS: dict = {}  # the scene's physics (its TOML without run and output) -> its cap
