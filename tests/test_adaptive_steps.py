@@ -316,3 +316,23 @@ def test_a_run_stopped_between_ticks_resumes_bit_identically(tmp_path):
         for name in ("frames/time", "cells/id", "cells/position", "cells/velocity",
                      "steps/time", "steps/dt", "steps/error", "steps/rejected"):
             np.testing.assert_array_equal(a[name][:], b[name][:], err_msg=name)
+
+
+def test_the_norm_is_the_rms_of_errors_over_their_tolerances():
+    from types import SimpleNamespace
+
+    from cellsheet.stepping import Tolerance
+
+    run = SimpleNamespace(tolerance=0.01, tolerance_velocity=0.0, tolerance_relative=0.0,
+                          dt=0.02)
+    tol = Tolerance.of(run)
+    assert tol.velocity == pytest.approx(0.5)  # tolerance / dt: the same position over one dt
+    ex = np.array([[0.01, 0.0], [0.0, 0.0]])
+    ev = np.array([[0.0, 0.0], [0.0, 1.0]])
+    zero = np.zeros((2, 2))
+    # scaled errors 1 and 2 among four components of two cells: √((1 + 4) / 8)
+    assert tol.norm(ex, ev, zero, zero, zero) == pytest.approx(math.sqrt(5 / 8))
+    rel = Tolerance(0.01, 0.5, relative=0.1)
+    fast = np.array([[0.0, 0.0], [0.0, 5.0]])  # the second cell's speed 5: its scale 0.5 + 0.5
+    assert rel.norm(ex, ev, zero, fast, zero) == pytest.approx(math.sqrt(2 / 8))
+    assert Tolerance.of(SimpleNamespace(tolerance=0.0)) is None
