@@ -9,7 +9,7 @@ Every hook call of a step goes through pluggy's own executor (``pm._hookexec``, 
 wrappers see what they see through ``pm.hook``. Two kinds of call:
 
 - **per rule** (``PER_RULE``): drifts (summed), division gates (AND-ed, stopping when no cell
-  passes) and observers (each on its own cadence). The scheduler needs each rule's own result
+  passes), removal masks (OR-ed) and observers (each on its own cadence). The scheduler needs each rule's own result
   to check it and to name the rule that returned it, so each implementation is one call. A
   hook wrapper on these hooks would run once per rule, which is not what a wrapper means: it
   is refused when the rule is registered (``refuse_wrappers``).
@@ -32,11 +32,12 @@ from .geometry import PRODUCTS
 # motility (declares it, or declares nothing) makes the run integrate motility.
 MOTILITY_CONSUMERS = ("cellsheet_velocity_drift", "cellsheet_integrate",
                       "cellsheet_division_gate", "cellsheet_division_place",
-                      "cellsheet_observe")
+                      "cellsheet_removal", "cellsheet_mark", "cellsheet_observe")
 PER_RULE = ("cellsheet_velocity_drift", "cellsheet_motility_drift", "cellsheet_division_gate",
-            "cellsheet_observe")
+            "cellsheet_removal", "cellsheet_observe")
 WHOLE = ("cellsheet_setup", "cellsheet_integrate", "cellsheet_advance", "cellsheet_constrain",
-         "cellsheet_division_place", "cellsheet_divided", "cellsheet_finish")
+         "cellsheet_division_place", "cellsheet_divided", "cellsheet_mark", "cellsheet_event",
+         "cellsheet_finish")
 FIRSTRESULT = frozenset({"cellsheet_integrate", "cellsheet_division_place"})
 
 
@@ -103,6 +104,9 @@ class RunPlan:
     dm_optional: bool  # the integrator accepts dm=None
     dividing: bool
     gates: tuple  # Gate, in the order they run
+    removing: bool = False  # a rule provides cellsheet_removal
+    marking: bool = False  # a rule provides cellsheet_mark
+    event_needs: frozenset = frozenset()  # products the removal and mark rules read
 
     @property
     def integrates_motility(self) -> bool:
@@ -172,4 +176,6 @@ def make_plan(pm, caller_reads: frozenset = frozenset()) -> RunPlan:
         place_needs=needs_of(rules_of("cellsheet_division_place")),
         dm_optional=all(bool(getattr(r, "motility_optional", False))
                         for r in rules_of("cellsheet_integrate")),
-        dividing=dividing, gates=tuple(gates))
+        dividing=dividing, gates=tuple(gates),
+        removing=bool(calls["cellsheet_removal"]), marking=bool(calls["cellsheet_mark"]),
+        event_needs=needs_of(rules_of("cellsheet_removal") + rules_of("cellsheet_mark")))

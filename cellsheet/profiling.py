@@ -19,10 +19,12 @@ from .hooks.manager import providers
 
 # the keys of sim.profile for the phases of a step, in step order; they add up to its time
 PHASES = ("geometry", "drifts", "integrate", "advance", "constrain", "wrap+guard",
-          "division:geometry", "division", "observe:geometry", "observe")
+          "division:geometry", "division", "events:geometry", "events", "observe:geometry",
+          "observe")
 STEP_HOOKS = ("cellsheet_velocity_drift", "cellsheet_motility_drift", "cellsheet_integrate",
               "cellsheet_advance", "cellsheet_constrain", "cellsheet_division_gate",
-              "cellsheet_division_place", "cellsheet_divided", "cellsheet_observe")
+              "cellsheet_division_place", "cellsheet_divided", "cellsheet_removal",
+              "cellsheet_mark", "cellsheet_event", "cellsheet_observe")
 
 
 def _timed_impl(impl, hook: str, profile: dict):

@@ -248,7 +248,8 @@ class Simulation:
         if hook in ("cellsheet_setup", "cellsheet_finish"):
             return None
         if hook in ("cellsheet_division_gate", "cellsheet_division_place",
-                    "cellsheet_divided", "cellsheet_observe"):
+                    "cellsheet_divided", "cellsheet_removal", "cellsheet_mark",
+                    "cellsheet_event", "cellsheet_observe"):
             return self.step_index
         return self.step_index + 1
 
@@ -307,6 +308,8 @@ class Simulation:
         self.step_index += 1
         if self.dividing:
             self._timed(self._divide, "division")
+        if self.plan.removing or self.plan.marking:
+            self._timed(self._events, "events")
         self._observe()
 
     def _timed(self, fn, phase: str, *args) -> None:
@@ -543,6 +546,7 @@ class Simulation:
         daughters = tissue.divide(mothers, daughters_at, self.time)
         self._whole("cellsheet_divided", sim=self, tissue=tissue, mothers=mothers,
                     daughters=daughters)
+        self.emit("division", tissue.ids[daughters], tissue.ids[mothers])
 
     def _checked_daughters(self, out, mothers: np.ndarray, geo: Geometry) -> np.ndarray:
         """The placement's result as (k, 2) positions, or a ``RuleError`` naming what is
@@ -577,6 +581,61 @@ class Simulation:
                             f"daughters within {FAR_FROM_MOTHER:g} x the mother's radius "
                             f"√(A/π) = {float(reach[j]) / FAR_FROM_MOTHER:.3g} µm of it")
         return pos
+
+    # -- events: removal, marking (after division, before the observers) --------------------
+    def emit(self, kind: str, ids, others=None) -> None:
+        """Report an event of the cells ``ids`` at this step to every ``cellsheet_event``
+        implementation (the output file logs it): ``kind`` a short name (at most 16 ASCII
+        characters), ``others`` one id per cell (the mothers of a division) or None (-1)."""
+        ids = np.asarray(ids, dtype=np.int64).reshape(-1)
+        if not len(ids):
+            return
+        others = (np.full(len(ids), -1, dtype=np.int64) if others is None else
+                  np.asarray(others, dtype=np.int64).reshape(-1))
+        if len(others) != len(ids) or not (0 < len(kind) <= 16 and kind.isascii()):
+            raise PluginError(f"sim.emit({kind!r}, ...) at step {self.step_index}: the kind "
+                              f"must be 1 to 16 ASCII characters and others one id per cell")
+        self._whole("cellsheet_event", sim=self, kind=kind, ids=ids, others=others)
+
+    def _events(self) -> None:
+        """Removal (masks OR-ed, the cells removed together), then marking, each on the
+        geometry of the state it sees."""
+        tissue = self.tissue
+        if self.plan.removing:
+            geo, n, version = self.geometry, len(tissue), tissue.version
+            self._compute(geo, self.plan.event_needs, "events:geometry")
+            mask = np.zeros(n, dtype=bool)
+            expected = f"None or a boolean mask of shape ({n},)"
+            for call in self._calls["cellsheet_removal"]:
+                out = self._exec(call, sim=self, tissue=tissue, geometry=geo)
+                if len(tissue) != n or tissue.version != version:
+                    raise RuleError(f"{self._rule_label(call.rule)} changed the tissue in "
+                                    f"{self._where(call.hook)}; a removal hook returns a mask, "
+                                    f"the scheduler removes the cells", rule=call.rule,
+                                    hook=call.hook, step=self._step_of(call.hook))
+                if out is None:
+                    continue
+                try:
+                    arr = np.asarray(out)
+                except Exception as exc:
+                    raise self._bad(call.rule, call.hook, _what(out, exc), expected) from None
+                if arr.shape != (n,) or arr.dtype.kind not in "biu":
+                    raise self._bad(call.rule, call.hook, _what(arr), expected)
+                mask |= arr.astype(bool)
+            if mask.any():
+                rows = np.flatnonzero(mask)
+                gone = tissue.ids[rows].copy()
+                tissue.remove(rows)
+                self.emit("removal", gone)
+        if self.plan.marking:
+            geo, n, version = self.geometry, len(tissue), tissue.version
+            self._compute(geo, self.plan.event_needs, "events:geometry")
+            self._whole("cellsheet_mark", sim=self, tissue=tissue, geometry=geo)
+            if len(tissue) != n or tissue.version != version:
+                raise RuleError(f"{self._rule_label(None)} changed the positions or the cells "
+                                f"in {self._where('cellsheet_mark')}; marking changes a "
+                                f"rule's own columns only", hook="cellsheet_mark",
+                                step=self._step_of("cellsheet_mark"))
 
     # -- observers --------------------------------------------------------------------------
     def _due_observers(self, final: bool = False):

@@ -3,10 +3,11 @@
 The scheduler fixes the order *between* phases:
 
     geometry -> velocity/motility drifts -> integrate -> advance -> constrain -> wrap
-             -> division (gates, placement, divided) -> observe
+             -> division (gates, placement, divided) -> removal -> mark -> observe
 
 *Inside* a phase results combine so that the order of implementations cannot change them:
-drift contributions are summed, division gates are AND-ed; ``cellsheet_integrate`` and
+drift contributions are summed, division gates are AND-ed, removal masks are OR-ed;
+``cellsheet_integrate`` and
 ``cellsheet_division_place`` are ``firstresult`` hooks with exactly one provider (checked when
 the simulation is configured). Implementations take whole arrays and return whole arrays;
 no hook is called per cell. Implementations must not give their arguments defaults (pluggy
@@ -81,6 +82,31 @@ def cellsheet_division_place(sim, tissue, geometry, mothers):
 @hookspec
 def cellsheet_divided(sim, tissue, mothers, daughters):
     """After cells divided (columns already copied to daughters): adjust either side."""
+
+
+# -- events: removal, marking ------------------------------------------------------------------
+@hookspec
+def cellsheet_removal(sim, tissue, geometry):
+    """A boolean mask (N,) of cells this rule removes now, or None; masks are OR-ed over
+    rules and the cells are removed together (``Tissue.remove``: the others keep their ids
+    and order, ids are never reused), then reported as a ``"removal"`` event. ``geometry``
+    is that of the state after this step's update and division. Read only: return the mask,
+    do not change the tissue."""
+
+
+@hookspec
+def cellsheet_mark(sim, tissue, geometry):
+    """After division and removal, on the geometry of that state: change cells' own columns
+    in place (mark cells, switch their state). Positions and membership must not change.
+    Report what changed with ``sim.emit(kind, ids)``."""
+
+
+@hookspec
+def cellsheet_event(sim, kind, ids, others):
+    """An event happened to the cells ``ids`` (int64 ids, not rows) at ``sim.step_index``:
+    ``kind`` is ``"division"`` (``ids`` the daughters, ``others`` their mothers),
+    ``"removal"`` (``others`` -1), or what a rule passed to ``sim.emit`` (e.g. ``"leader"``).
+    For observers (the output file logs every event); do not change the tissue."""
 
 
 # -- observation ------------------------------------------------------------------------------

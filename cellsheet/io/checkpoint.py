@@ -241,6 +241,7 @@ class Checkpointer(Rule):
 
     def write(self, sim) -> None:
         if self.writer.file is not None:
+            self.writer.flush_events()  # the file holds every event up to this checkpoint
             self.writer.ensure_space(spare_slot_bytes(self.writer.file, sim), sim.step_index)
             self.writer.guarded(write_checkpoint, self.writer.file, sim)
 

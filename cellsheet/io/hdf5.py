@@ -64,6 +64,23 @@ CELL_FIELDS = {  # name -> (trailing shape, dtype)
     "neighbours": ((), np.int32),
 }
 FRAME_FIELDS = {"step": np.int64, "time": np.float64, "offset": np.int64, "count": np.int64}
+EVENT_FIELDS = {"step": np.int64, "kind": "S16", "id": np.int64, "other": np.int64}
+
+
+def output_columns(sim) -> dict:
+    """Rule columns every frame stores (``/cells/NAME``): the names the active rules list
+    in ``outputs``, with their shape and dtype, in name order."""
+    out = {}
+    for name in sorted({c for rule in sim.rules.values() for c in getattr(rule, "outputs", ())}):
+        if name in CELL_FIELDS or name not in sim.tissue:
+            from ..errors import PluginError
+
+            raise PluginError(f"a rule lists '{name}' in outputs, which is "
+                              + ("a core field of every frame" if name in CELL_FIELDS else
+                                 "no tissue column (declare it in the rule's columns)"))
+        col = sim.tissue[name]
+        out[name] = (col.shape[1:], col.dtype)
+    return out
 
 
 class FrameWriter(Rule):
@@ -86,6 +103,8 @@ class FrameWriter(Rule):
             self.needs = self.needs | {"polygons"}
         self.file: h5py.File | None = None
         self._last_step = -1
+        self.extra: dict = {}  # rule columns stored in every frame (output_columns)
+        self._events: list = []  # (step, kind, ids, others) not yet written
         self.broken: str | None = None  # why the file can no longer be written
         # one writer per file: the lock comes before anything touches the file
         if isinstance(lock, FileLock):
@@ -156,8 +175,11 @@ class FrameWriter(Rule):
     def frame_bytes(self, n: int) -> int:
         """Bytes the next frame of ``n`` cells can add to the file: the chunks it starts."""
         f = self.file
-        total = sum(chunk_growth(f["cells/" + name], n) for name in CELL_FIELDS)
+        total = sum(chunk_growth(f["cells/" + name], n) for name in [*CELL_FIELDS, *self.extra])
         total += sum(chunk_growth(f["frames/" + name], 1) for name in FRAME_FIELDS)
+        if "events" in f:
+            e = sum(len(ids) for _, _, ids, _ in self._events)
+            total += sum(chunk_growth(f["events/" + name], e) for name in EVENT_FIELDS)
         if "vertices" in f:
             total += chunk_growth(f["cells/vertex_count"], n)
             total += chunk_growth(f["frames/vertex_offset"], 1)
@@ -179,8 +201,15 @@ class FrameWriter(Rule):
         rows = int(f["frames/offset"][k - 1] + f["frames/count"][k - 1]) if k else 0
         for name in FRAME_FIELDS:
             f["frames/" + name].resize(k, axis=0)
-        for name in CELL_FIELDS:
+        self.extra = {name: (ds.shape[1:], ds.dtype) for name, ds in f["cells"].items()
+                      if name not in CELL_FIELDS and name != "vertex_count"}
+        for name in [*CELL_FIELDS, *self.extra]:
             f["cells/" + name].resize(rows, axis=0)
+        if "events" not in f:  # a file written before the event log: it starts here
+            _create_events(f)
+        kept = int(np.searchsorted(f["events/step"][:], step, side="right"))
+        for name in EVENT_FIELDS:
+            f["events/" + name].resize(kept, axis=0)
         if "vertices" in f:
             v0 = int(f["frames/vertex_offset"][k]) if k < len(steps) else f["vertices"].shape[0]
             f["frames/vertex_offset"].resize(k, axis=0)
@@ -229,7 +258,8 @@ class FrameWriter(Rule):
         for name, dtype in FRAME_FIELDS.items():
             frames.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype, chunks=(256,))
         cells = f.create_group("cells")
-        for name, (shape, dtype) in CELL_FIELDS.items():
+        self.extra = output_columns(sim)
+        for name, (shape, dtype) in {**CELL_FIELDS, **self.extra}.items():
             cells.create_dataset(name, shape=(0, *shape), maxshape=(None, *shape), dtype=dtype,
                                  chunks=(8192, *shape))
         if self.store_vertices:
@@ -239,6 +269,7 @@ class FrameWriter(Rule):
                                   chunks=(256,))
             f.create_dataset("vertices", shape=(0, 2), maxshape=(None, 2), dtype=np.float64,
                              chunks=(16384, 2))
+        _create_events(f)
         create_checkpoint_group(f, sim)
         f.swmr_mode = True
         self.file = f
@@ -271,8 +302,10 @@ class FrameWriter(Rule):
         values = {"id": tissue.ids, "parent": tissue["parent"], "position": tissue.position,
                   "velocity": tissue.velocity, "motility": tissue.motility,
                   "area": geometry.areas, "neighbours": geometry.coordination}
+        values.update({name: tissue[name] for name in self.extra})
         for name, v in values.items():
             self._append(f["cells/" + name], v)
+        self._write_events()
         if self.store_vertices:
             poly = geometry.polygons
             self._append(f["frames/vertex_offset"], [f["vertices"].shape[0]])
@@ -280,6 +313,30 @@ class FrameWriter(Rule):
             self._append(f["vertices"], poly.vertices)
         f.flush()
         self._last_step = sim.step_index
+
+    @hookimpl
+    def cellsheet_event(self, sim, kind, ids, others):
+        self._events.append((sim.step_index, kind, ids.copy(), others.copy()))
+
+    def _write_events(self) -> None:
+        """Append the events reported since the last write to ``/events`` (not flushed)."""
+        if not self._events or self.file is None:
+            return
+        f = self.file
+        steps = np.concatenate([np.full(len(ids), st, np.int64) for st, _, ids, _ in self._events])
+        kinds = np.concatenate([np.full(len(ids), k.encode(), "S16")
+                                for _, k, ids, _ in self._events])
+        self._append(f["events/step"], steps)
+        self._append(f["events/kind"], kinds)
+        self._append(f["events/id"], np.concatenate([e[2] for e in self._events]))
+        self._append(f["events/other"], np.concatenate([e[3] for e in self._events]))
+        self._events = []
+
+    def flush_events(self) -> None:
+        """Write the pending events now (before a checkpoint: a resume from it keeps every
+        event up to its step)."""
+        if self.file is not None and self._events:
+            self.guarded(self._write_events)
 
     @hookimpl
     def cellsheet_finish(self, sim):
@@ -298,6 +355,29 @@ class FrameWriter(Rule):
             f.close()
 
 
+def _create_events(f: h5py.File) -> None:
+    events = f.create_group("events")
+    for name, dtype in EVENT_FIELDS.items():
+        events.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype, chunks=(1024,))
+
+
+@attrs.frozen
+class Events:
+    """The event log of a run file: one row per cell and event, in step order."""
+
+    step: np.ndarray  # (E,) int64
+    kind: np.ndarray  # (E,) str
+    id: np.ndarray  # (E,) int64
+    other: np.ndarray  # (E,) int64: the mother of a division, else -1
+
+    def of(self, kind: str) -> "Events":
+        k = self.kind == kind
+        return Events(self.step[k], self.kind[k], self.id[k], self.other[k])
+
+    def __len__(self) -> int:
+        return len(self.step)
+
+
 @attrs.frozen
 class Frame:
     """One stored frame, as arrays."""
@@ -312,6 +392,7 @@ class Frame:
     area: np.ndarray
     neighbours: np.ndarray
     polygons: list | None = None
+    columns: dict = attrs.field(factory=dict)  # rule columns the file stores (e.g. "leader")
 
 
 class RunFile:
@@ -390,6 +471,7 @@ class RunFile:
         lo = int(self.h5["frames/offset"][k])
         hi = lo + int(self.h5["frames/count"][k])
         get = {name: self.h5["cells/" + name][lo:hi] for name in CELL_FIELDS}
+        columns = {name: self.h5["cells/" + name][lo:hi] for name in self.columns}
         polygons = None
         if "vertices" in self.h5:
             counts = self.h5["cells/vertex_count"][lo:hi]
@@ -397,7 +479,21 @@ class RunFile:
             verts = self.h5["vertices"][v0: v0 + int(counts.sum())]
             polygons = np.split(verts, np.cumsum(counts)[:-1])
         return Frame(step=int(self.h5["frames/step"][k]), time=float(self.h5["frames/time"][k]),
-                     polygons=polygons, **get)
+                     polygons=polygons, columns=columns, **get)
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        """Rule columns stored in every frame (``/cells/NAME`` beyond the core fields)."""
+        return tuple(n for n in self.h5["cells"] if n not in CELL_FIELDS and n != "vertex_count")
+
+    @property
+    def events(self) -> Events:
+        """The event log (empty for a file written before it existed)."""
+        if "events" not in self.h5:
+            z = np.zeros(0, np.int64)
+            return Events(z, np.zeros(0, str), z, z)
+        e = self.h5["events"]
+        return Events(e["step"][:], e["kind"][:].astype(str), e["id"][:], e["other"][:])
 
     def close(self) -> None:
         self.h5.close()

@@ -5,8 +5,9 @@
 
 * ``cellsheet.testing.invariants``: plain functions that raise ``AssertionError`` with a clear
   message (``check_tiling``, ``check_closed``, ``check_neighbours``, ``check_finite``,
-  ``check_ids``, ``check_in_strip``, ``check_momentum_kept``, ``check_simulation``) and the
-  observer rule ``DivisionMomentumCheck``. numpy, scipy and shapely only.
+  ``check_ids``, ``check_in_strip``, ``check_momentum_kept``, ``check_simulation``,
+  ``check_run_file``) and the observer rules ``DivisionMomentumCheck`` and
+  ``MembershipCheck``. numpy, scipy and shapely only.
 * ``cellsheet.testing.strategies``: hypothesis strategies ``positions(kinds=...)`` (random,
   hexagonal, square, collinear, duplicate, near-coincident, seam and sparse tissues) and
   ``scenes()`` (small valid scene dicts).
@@ -20,9 +21,9 @@ them is first used, so the invariant checks work without it.
 
 from __future__ import annotations
 
-from .invariants import (DivisionMomentumCheck, check_closed, check_finite, check_ids,
-                         check_in_strip, check_momentum_kept, check_neighbours,
-                         check_polygons_tile, check_simulation, check_tiling)
+from .invariants import (DivisionMomentumCheck, MembershipCheck, check_closed, check_finite,
+                         check_ids, check_in_strip, check_momentum_kept, check_neighbours,
+                         check_polygons_tile, check_run_file, check_simulation, check_tiling)
 from .rules import check_rule, reference_scene, run_rule_case, simulation
 
 _STRATEGIES = ("positions", "scenes", "KINDS", "VALID_KINDS", "random_sheets",
@@ -31,7 +32,7 @@ _STRATEGIES = ("positions", "scenes", "KINDS", "VALID_KINDS", "random_sheets",
 
 __all__ = ["check_finite", "check_ids", "check_in_strip", "check_polygons_tile",
            "check_tiling", "check_closed", "check_neighbours", "check_momentum_kept",
-           "DivisionMomentumCheck", "check_simulation", "check_rule", "run_rule_case",
+           "DivisionMomentumCheck", "MembershipCheck", "check_run_file", "check_simulation", "check_rule", "run_rule_case",
            "simulation", "reference_scene", *_STRATEGIES]
 
 

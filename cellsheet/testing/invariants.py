@@ -26,6 +26,13 @@ can be fed polygons from anywhere.
 Division: ``check_momentum_kept(before, velocity, mothers, daughters)`` and the observer rule
 ``DivisionMomentumCheck`` that applies it at every division of a running simulation.
 
+Membership (division and removal): the observer rule ``MembershipCheck`` checks at every
+observation of a running simulation that the number of cells is the initial number plus the
+divisions minus the removals and that no removed id is alive again; ``check_run_file(path)``
+checks an output file's frames against its event log (ids unique in every frame, each frame's
+ids are the previous frame's plus the daughters minus the removed cells of the events between
+them, no id used twice, every daughter's parent its mother).
+
 ``check_simulation(sim)`` runs every state and geometry check on a ``Simulation``.
 """
 
@@ -40,7 +47,7 @@ from ..hooks import Rule, hookimpl
 __all__ = ["check_finite", "check_ids", "check_in_strip", "check_polygons_tile",
            "check_tiling", "check_closed", "halfplane_cell", "check_neighbours",
            "check_momentum_kept",
-           "DivisionMomentumCheck", "check_simulation"]
+           "DivisionMomentumCheck", "MembershipCheck", "check_run_file", "check_simulation"]
 
 DYNAMIC_COLUMNS = ("position", "velocity", "motility")
 
@@ -426,6 +433,140 @@ class DivisionMomentumCheck(Rule):
                             atol=self.atol * (1.0 + float(np.abs(before).max(initial=0.0))))
         self.divisions += len(mothers)
         return result
+
+
+# -- membership: division and removal ------------------------------------------------------------
+class MembershipCheck(Rule):
+    """An observer rule that checks, at every observation of a running simulation, that the
+    number of cells is the number at set-up plus the divisions minus the removals reported
+    since (``cellsheet_event``), that no removed cell is alive again and that ids are
+    unique::
+
+        sim = cellsheet.Simulation(scene, observers=[MembershipCheck()])
+
+    ``divisions`` and ``removals`` count the cells it saw divide and go."""
+
+    name = "membership_check"
+    reads = frozenset({"id"})
+
+    def __init__(self, params=None):
+        super().__init__(params)
+        self.initial: int | None = None
+        self.divisions = 0
+        self.removals = 0
+        self.removed: set[int] = set()
+
+    @hookimpl
+    def cellsheet_setup(self, tissue):
+        self.initial = len(tissue)
+
+    @hookimpl
+    def cellsheet_event(self, kind, ids):
+        if kind == "division":
+            self.divisions += len(ids)
+        elif kind == "removal":
+            self.removals += len(ids)
+            self.removed.update(int(i) for i in ids)
+
+    @hookimpl
+    def cellsheet_observe(self, sim, tissue):
+        expect = self.initial + self.divisions - self.removals
+        if len(tissue) != expect:
+            raise AssertionError(
+                f"step {sim.step_index}: {len(tissue)} cells, but {self.initial} at set-up + "
+                f"{self.divisions} divisions - {self.removals} removals = {expect}")
+        alive = set(tissue.ids.tolist())
+        back = sorted(alive & self.removed)
+        if back:
+            raise AssertionError(f"step {sim.step_index}: cell {back[0]} was removed but is "
+                                 f"alive")
+        if len(alive) != len(tissue):
+            check_ids(tissue)
+
+
+def check_run_file(run) -> None:
+    """The output contract of a run file (a path or an open ``cellsheet.io.RunFile``) against
+    its event log (``/events``, docs/output.md): in every frame ids are unique; between two
+    frames, the ids of the later one are those of the earlier one plus the daughters minus
+    the removed cells of the events in between (so a removed cell is absent from every later
+    frame and the count is the previous count + divisions - removals); no daughter gets an id
+    that was used before; a daughter's stored parent is the mother its event names and the
+    mother was alive; events are in step order and none is later than the last frame; a
+    stored ``leader`` flag is 0 or 1."""
+    from ..io.hdf5 import RunFile
+
+    own = not hasattr(run, "frame")
+    if own:
+        run = RunFile(run)
+    try:
+        _check_run_file(run)
+    finally:
+        if own:
+            run.close()
+
+
+def _check_run_file(run) -> None:
+    ev = run.events
+    if len(ev) and np.any(np.diff(ev.step) < 0):
+        k = int(np.flatnonzero(np.diff(ev.step) < 0)[0])
+        raise AssertionError(f"events are not in step order: event {k + 1} at step "
+                             f"{int(ev.step[k + 1])} follows one at step {int(ev.step[k])}")
+    steps = run.steps
+    if len(ev) and len(steps) and ev.step[-1] > steps[-1]:
+        raise AssertionError(f"an event at step {int(ev.step[-1])}, after the last frame "
+                             f"(step {int(steps[-1])})")
+    division, removal = ev.kind == "division", ev.kind == "removal"
+    prev: set[int] | None = None
+    seen: set[int] = set()
+    for k in range(len(run)):
+        fr = run.frame(k)
+        ids = fr.id.tolist()
+        now = set(ids)
+        if len(now) != len(ids):
+            dup = next(i for i in ids if ids.count(i) > 1)
+            raise AssertionError(f"frame {k} (step {fr.step}): cell id {dup} appears "
+                                 f"{ids.count(dup)} times")
+        flag = fr.columns.get("leader")
+        if flag is not None and not np.isin(flag, (0, 1)).all():
+            raise AssertionError(f"frame {k} (step {fr.step}): leader flag "
+                                 f"{int(flag[~np.isin(flag, (0, 1))][0])}; expected 0 or 1")
+        if prev is not None:
+            win = (ev.step > steps[k - 1]) & (ev.step <= fr.step)
+            born = ev.id[win & division].tolist()
+            mothers = ev.other[win & division].tolist()
+            gone = ev.id[win & removal].tolist()
+            reused = [i for i in born if i in seen]
+            if reused:
+                raise AssertionError(f"step {fr.step}: a daughter got id {reused[0]}, which "
+                                     f"was used before")
+            alive = prev | set(born)
+            for i, m in zip(born, mothers):
+                if m not in alive:
+                    raise AssertionError(f"step {fr.step}: daughter {i} has mother {m}, who "
+                                         f"was not alive")
+            ghost = [i for i in gone if i not in alive]
+            if ghost:
+                raise AssertionError(f"step {fr.step}: cell {ghost[0]} was removed but was "
+                                     f"not alive")
+            expect = alive - set(gone)
+            if now != expect:
+                extra, missing = sorted(now - expect), sorted(expect - now)
+                what = (f"cell {extra[0]} is in the frame but "
+                        + ("was removed before" if extra[0] in seen else
+                           "no event made it") if extra else
+                        f"cell {missing[0]} is missing but no event removed it")
+                raise AssertionError(
+                    f"frame {k} (step {fr.step}): {len(now)} cells, but {len(prev)} in frame "
+                    f"{k - 1} + {len(born)} divisions - {len(gone)} removals = {len(expect)}; "
+                    f"{what}")
+            parent = dict(zip(ids, fr.parent.tolist()))
+            for i, m in zip(born, mothers):
+                if i in parent and parent[i] != m:
+                    raise AssertionError(f"frame {k} (step {fr.step}): daughter {i} has parent "
+                                         f"{parent[i]}, its division event names mother {m}")
+            seen |= set(born)
+        seen |= now
+        prev = now
 
 
 # -- everything -------------------------------------------------------------------------------

@@ -20,7 +20,7 @@ import attrs
 import numpy as np
 
 from ..hooks.manager import SINGLE_PROVIDER, available_rules, make_manager
-from .invariants import DivisionMomentumCheck, check_finite, check_simulation
+from .invariants import DivisionMomentumCheck, MembershipCheck, check_finite, check_simulation
 from .reference import DIVISION_RULES, REFERENCE_RULES
 
 __all__ = ["REFERENCE_RULES", "DIVISION_RULES", "reference_scene", "simulation", "check_rule"]
@@ -28,7 +28,7 @@ __all__ = ["REFERENCE_RULES", "DIVISION_RULES", "reference_scene", "simulation",
 DRIFTS = ("cellsheet_velocity_drift", "cellsheet_motility_drift")
 # hooks that must leave the tissue as they found it
 READ_ONLY = DRIFTS + ("cellsheet_division_gate", "cellsheet_division_place",
-                      "cellsheet_observe")
+                      "cellsheet_removal", "cellsheet_event", "cellsheet_observe")
 
 
 def reference_scene(columns: int = 6, rows: int = 6, *, steps: int = 10, seed: int = 1,
@@ -189,6 +189,11 @@ class _Contract:
             if arr.dtype != np.bool_:
                 raise AssertionError(f"{where} returned dtype {arr.dtype}; expected a boolean "
                                      f"mask")
+        elif hook == "cellsheet_removal" and out is not None:
+            arr = np.asarray(out)
+            if arr.shape != (n,) or arr.dtype != np.bool_:
+                raise AssertionError(f"{where} returned {arr.dtype} of shape {arr.shape}; "
+                                     f"expected None or a boolean mask of shape ({n},)")
         elif hook == "cellsheet_division_place":
             arr = np.asarray(out, dtype=float) if out is not None else None
             mothers = kwargs.get("mothers")
@@ -204,7 +209,8 @@ class _Contract:
                 raise AssertionError(f"{where} returned None; return True (it is a firstresult "
                                      f"hook)")
             _finite_after(tissue, where, self.rule)
-        elif hook in ("cellsheet_advance", "cellsheet_constrain", "cellsheet_divided"):
+        elif hook in ("cellsheet_advance", "cellsheet_constrain", "cellsheet_divided",
+                      "cellsheet_mark"):
             _finite_after(tissue, where, self.rule)
 
 
@@ -253,7 +259,7 @@ def run_rule_case(rule, data: dict, tissue=None, *, steps: int = 5, momentum: bo
     hooks = _hooks_of(rule)
     data = _adapt(data, name, hooks, registry)
     context = _describe(data, tissue)
-    observers = [DivisionMomentumCheck()] if momentum else []
+    observers = [MembershipCheck()] + ([DivisionMomentumCheck()] if momentum else [])
     sim = simulation(data, tissue, rules=[rule], observers=observers, registry=registry)
     contract = _Contract(sim, rule, name)
     sim.pm.add_hookcall_monitoring(contract.on_before, contract.on_after)
@@ -293,17 +299,20 @@ def check_rule(rule, *, steps: int = 5, examples: int = 10, scenes=None, tissues
     Checked at every call of the rule's hooks:
 
     * drifts return ``None`` or a finite (N, 2) array;
-    * gates return an (N,) boolean array;
+    * gates return an (N,) boolean array, removal rules None or an (N,) boolean array;
     * the placement returns finite (k, 2) positions for k mothers;
-    * drifts, gates, placement and observers leave the tissue unchanged;
+    * drifts, gates, placement, removal masks, event listeners and observers leave the
+      tissue unchanged;
     * the integrator returns a value (not ``None``), and after the integrator, ``advance``,
-      ``constrain`` and ``divided`` position, velocity and motility are finite and the rule's
-      own float columns hold no NaN;
+      ``constrain``, ``divided`` and ``mark`` position, velocity and motility are finite and
+      the rule's own float columns hold no NaN;
 
     and after set-up and after each of ``steps`` steps, ``check_simulation`` (finite state,
     unique ids, y in the strip, the cells tile, are closed, and neighbours are symmetric).
     With ``momentum`` (and division on), every division must keep momentum (mother +
-    daughter velocity = the mother's before). A ``NumericalInstabilityError`` or
+    daughter velocity = the mother's before). At every step the number of cells is the
+    initial number + divisions - removals and no removed cell is alive (``MembershipCheck``).
+    A ``NumericalInstabilityError`` or
     ``PluginError`` of the simulation itself propagates unchanged.
 
     ``shrink=True`` lets hypothesis shrink a failing example to a minimal one (slower).
