@@ -1,0 +1,119 @@
+"""Leader cells and surface-particle removal: the two ingredients Sepúlveda et al. (2013,
+PLoS Comput Biol 9, e1002944) add to a particle model of a migrating sheet to get
+finger-like protrusions at its front.
+
+``leaders`` marks front cells at random (a rate per front cell, up to a number at once) and
+drives each leader's motility along the direction of free space it faced when it was marked:
+a constant drift F e_i, so a leader's motility settles at F/α₂ along e_i, stronger than the
+others' and persistent (e_i does not turn). ``surface_removal`` removes front cells at random
+(a rate per front cell); leaders are spared. Front cells are those whose Voronoi cell touches
+a front ghost (``geometry.front_ghosts`` is non-zero), the cells the bias to free space acts
+on.
+
+Both draw one uniform number per cell per step from ``sim.rng`` (whatever the rates), so a
+run's random stream does not depend on how many cells are at the front.
+"""
+
+from __future__ import annotations
+
+import attrs
+import numpy as np
+
+from cellsheet.hooks import Rule, hookimpl
+from cellsheet.scene import param
+
+
+def front_cells(geometry) -> np.ndarray:
+    """(N,) bool: the cell touches a front ghost (free space)."""
+    g = geometry.front_ghosts
+    return (g[:, 0] != 0.0) | (g[:, 1] != 0.0)
+
+
+def per_step(rate: float, dt: float) -> float:
+    """The probability of an event of a Poisson process of ``rate`` (1/hr) in ``dt`` (hr)."""
+    return float(-np.expm1(-rate * dt))
+
+
+class Leaders(Rule):
+    """Front cells become leaders at ``rate`` (per hour and front cell, at most ``max_count``
+    at once); a leader's motility gets the drift F e_i, e_i the unit vector to free space of
+    the cell when it was marked. Columns: ``leader`` (int8, 1 for a leader; stored in every
+    frame as ``/cells/leader``) and ``leader_dir`` (e_i, zero for other cells). A daughter of
+    a leader is a leader with the same e_i when ``inherit`` is true, else an ordinary cell."""
+
+    name = "leaders"
+    needs = frozenset({"front_ghosts"})
+    reads = frozenset({"leader", "leader_dir"})
+    columns = {"leader": ((), np.int8, 0), "leader_dir": ((2,), np.float64, 0.0)}
+    outputs = ("leader",)  # tissue columns every output frame stores
+
+    @attrs.frozen
+    class Params:
+        rate: float = param(0.01, unit="1/hr", min=0.0,
+                            doc="rate at which a front cell becomes a leader",
+                            source="chosen (examples/fingering.toml)")
+        max_count: int = param(0, min=0, doc="at most this many leaders at once (0: no limit)",
+                               source="chosen")
+        F: float = param(10.0, unit="µm/hr²", min=0.0,
+                         doc="leader drive F: a leader's motility settles at F/α₂ along e_i",
+                         source="chosen (examples/fingering.toml)")
+        inherit: bool = param(False, doc="daughters of a leader are leaders (same e_i)")
+
+    @hookimpl
+    def cellsheet_mark(self, sim, tissue, geometry):
+        p = self.params
+        n = len(tissue)
+        u = sim.rng.random(n)
+        leader = tissue["leader"]
+        new = front_cells(geometry) & (leader == 0) & (u < per_step(p.rate, sim.dt))
+        if p.max_count:
+            room = max(p.max_count - int(np.count_nonzero(leader)), 0)
+            rows = np.flatnonzero(new)
+            if len(rows) > room:  # the smallest draws win: a random choice among them
+                new[:] = False
+                new[rows[np.argsort(u[rows], kind="stable")[:room]]] = True
+        if not new.any():
+            return
+        leader[new] = 1
+        tissue["leader_dir"][new] = geometry.front_ghosts[new]
+        sim.emit("leader", tissue.ids[new])
+
+    @hookimpl
+    def cellsheet_motility_drift(self, tissue):
+        lead = tissue["leader"] != 0
+        if self.params.F == 0.0 or not lead.any():
+            return None
+        out = np.zeros((len(tissue), 2))
+        out[lead] = self.params.F * tissue["leader_dir"][lead]
+        return out
+
+    @hookimpl
+    def cellsheet_divided(self, tissue, daughters):
+        if not self.params.inherit:  # Tissue.divide copied the mother's columns
+            tissue["leader"][daughters] = 0
+            tissue["leader_dir"][daughters] = 0.0
+
+
+class SurfaceRemoval(Rule):
+    """Front cells are removed at ``rate`` (per hour and front cell); leaders are spared when
+    ``spare_leaders`` is true (and the scene has ``leaders``). Removed cells leave the tissue
+    and every later frame; their ids are never used again (an event ``"removal"``)."""
+
+    name = "surface_removal"
+    needs = frozenset({"front_ghosts"})
+    reads = frozenset({"leader"})
+
+    @attrs.frozen
+    class Params:
+        rate: float = param(0.05, unit="1/hr", min=0.0,
+                            doc="rate at which a front cell is removed",
+                            source="chosen (examples/fingering.toml)")
+        spare_leaders: bool = param(True, doc="leaders (column 'leader') are never removed")
+
+    @hookimpl
+    def cellsheet_removal(self, sim, tissue, geometry):
+        u = sim.rng.random(len(tissue))
+        out = front_cells(geometry) & (u < per_step(self.params.rate, sim.dt))
+        if self.params.spare_leaders and "leader" in tissue:
+            out &= tissue["leader"] == 0
+        return out
