@@ -113,6 +113,34 @@ def test_leaders_are_spared_and_driven_along_their_direction():
     assert not drift[~lead].any()
 
 
+def test_a_leader_with_a_lifetime_becomes_an_ordinary_cell_again():
+    class Log(cellsheet.Rule):
+        name = "log"
+        reads = frozenset()
+
+        def __init__(self):
+            super().__init__()
+            self.events = []
+
+        @cellsheet.hookimpl
+        def cellsheet_event(self, sim, kind, ids):
+            self.events.append((sim.step_index, kind, set(ids.tolist())))
+
+    log = Log()
+    sim = cellsheet.Simulation(small("rules.leaders.lifetime=0.02", "rules.leaders.max_count=0",
+                                     "rules.surface_removal.enabled=false"), rules=[log])
+    sim.run(12)
+    marked = {i for _, k, ids in log.events if k == "leader" for i in ids}
+    ended = {i for _, k, ids in log.events if k == "leader_end" for i in ids}
+    assert ended and ended <= marked
+    t = sim.tissue
+    lead = t["leader"] != 0
+    assert (t["leader_until"][lead] > sim.time).all()  # every leader's end is still ahead
+    assert np.isinf(t["leader_until"][~lead]).all() and not t["leader_dir"][~lead].any()
+    forever = cellsheet.Simulation(small("rules.surface_removal.enabled=false")).run(12)
+    assert np.isinf(forever.tissue["leader_until"]).all()  # lifetime 0: for ever
+
+
 @pytest.mark.parametrize("inherit", [False, True])
 def test_a_leaders_daughter_inherits_the_flag_only_when_asked(inherit):
     sim = cellsheet.Simulation(small(f"rules.leaders.inherit={str(inherit).lower()}",

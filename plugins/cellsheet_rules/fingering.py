@@ -37,14 +37,19 @@ def per_step(rate: float, dt: float) -> float:
 class Leaders(Rule):
     """Front cells become leaders at ``rate`` (per hour and front cell, at most ``max_count``
     at once); a leader's motility gets the drift F e_i, e_i the unit vector to free space of
-    the cell when it was marked. Columns: ``leader`` (int8, 1 for a leader; stored in every
-    frame as ``/cells/leader``) and ``leader_dir`` (e_i, zero for other cells). A daughter of
-    a leader is a leader with the same e_i when ``inherit`` is true, else an ordinary cell."""
+    the cell when it was marked. With ``lifetime`` > 0 a leader is one for an Exp(lifetime)
+    time (column ``leader_until``, a time on the clock), then an ordinary cell again (event
+    ``"leader_end"``). Columns: ``leader`` (int8, 1 for a leader; stored in every frame as
+    ``/cells/leader``), ``leader_dir`` (e_i, zero for other cells), ``leader_until``. A
+    daughter of a leader is a leader with the same e_i and end when ``inherit`` is true, else
+    an ordinary cell."""
 
     name = "leaders"
     needs = frozenset({"front_ghosts"})
-    reads = frozenset({"leader", "leader_dir"})
-    columns = {"leader": ((), np.int8, 0), "leader_dir": ((2,), np.float64, 0.0)}
+    reads = frozenset({"leader", "leader_dir", "leader_until"})
+    columns = {"leader": ((), np.int8, 0), "leader_dir": ((2,), np.float64, 0.0),
+               "leader_until": ((), np.float64, np.inf)}
+    time_columns = ("leader_until",)  # a time on the clock
     outputs = ("leader",)  # tissue columns every output frame stores
 
     @attrs.frozen
@@ -58,13 +63,23 @@ class Leaders(Rule):
                          doc="leader drive F: a leader's motility settles at F/α₂ along e_i",
                          source="chosen (examples/fingering.toml)")
         inherit: bool = param(False, doc="daughters of a leader are leaders (same e_i)")
+        lifetime: float = param(0.0, unit="hr", min=0.0,
+                                doc="a leader stays one for Exp(lifetime), then becomes an "
+                                    "ordinary cell (0: for ever)",
+                                source="chosen (examples/fingering.toml)")
 
     @hookimpl
     def cellsheet_mark(self, sim, tissue, geometry):
         p = self.params
         n = len(tissue)
-        u = sim.rng.random(n)
         leader = tissue["leader"]
+        done = (leader != 0) & (tissue["leader_until"] <= sim.time + 1e-12)
+        if done.any():  # the lifetime is over: ordinary cells again
+            leader[done] = 0
+            tissue["leader_dir"][done] = 0.0
+            tissue["leader_until"][done] = np.inf
+            sim.emit("leader_end", tissue.ids[done])
+        u = sim.rng.random(n)
         new = front_cells(geometry) & (leader == 0) & (u < per_step(p.rate, sim.dt))
         if p.max_count:
             room = max(p.max_count - int(np.count_nonzero(leader)), 0)
@@ -76,6 +91,9 @@ class Leaders(Rule):
             return
         leader[new] = 1
         tissue["leader_dir"][new] = geometry.front_ghosts[new]
+        if p.lifetime > 0.0:
+            tissue["leader_until"][new] = sim.time + sim.rng.exponential(p.lifetime,
+                                                                         int(new.sum()))
         sim.emit("leader", tissue.ids[new])
 
     @hookimpl
@@ -92,6 +110,7 @@ class Leaders(Rule):
         if not self.params.inherit:  # Tissue.divide copied the mother's columns
             tissue["leader"][daughters] = 0
             tissue["leader_dir"][daughters] = 0.0
+            tissue["leader_until"][daughters] = np.inf
 
 
 class SurfaceRemoval(Rule):

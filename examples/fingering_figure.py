@@ -1,0 +1,107 @@
+"""The fingering figure: the last front of a run of examples/fingering.toml against the
+reference scene's (examples/hexanematic.toml) at the same time, and the front width W(t) and
+the number of fingers of both (cellsheet.analysis.front).
+
+    cellsheet run examples/hexanematic.toml --set run.steps=5000 -o out/reference_50h.h5
+    cellsheet run examples/fingering.toml -o out/fingering.h5
+    python examples/fingering_figure.py out/reference_50h.h5 out/fingering.h5 -o docs/img/fingering.png
+
+It prints the numbers it draws (the width, the base and the fingers of each last front).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from cellsheet.analysis import Snapshot
+from cellsheet.analysis.front import front_roughness
+from cellsheet.analysis.snapshot import run_boundary
+from cellsheet.io import open_run
+
+
+def series(run):
+    h = float(run.h5.attrs["height"])
+    out = []
+    for k in range(len(run)):
+        fr = run.frame(k)
+        out.append((fr.time, front_roughness(fr.position, h)))
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("reference")
+    ap.add_argument("fingering")
+    ap.add_argument("-o", "--output", default="docs/img/fingering.png")
+    args = ap.parse_args()
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from cellsheet.plotting import add_tessellation
+
+    runs = {"reference (hexanematic)": open_run(args.reference),
+            "fingering (leaders + surface removal)": open_run(args.fingering)}
+    lasts, all_series = {}, {}
+    for label, run in runs.items():
+        fr = run.frame(-1)
+        snap = Snapshot.from_frame(fr, run_boundary(run))
+        lasts[label] = (fr, snap, front_roughness(fr.position, snap.height))
+        all_series[label] = series(run)
+    x_max = max(fr.position[:, 0].max() for fr, _, _ in lasts.values()) + 8.0
+    height = max(s.height for _, s, _ in lasts.values())
+
+    fig = plt.figure(figsize=(11, 10), dpi=110)
+    grid = fig.add_gridspec(3, 2, height_ratios=[1, 1, 0.8])
+    for row, (label, (fr, snap, r)) in enumerate(lasts.items()):
+        ax = fig.add_subplot(grid[row, :])
+        lead = fr.columns.get("leader")
+        colors = np.tile([0.62, 0.75, 0.9, 1.0], (len(fr.id), 1))
+        if lead is not None:
+            colors[lead == 1] = [0.85, 0.1, 0.1, 1.0]
+        add_tessellation(ax, snap.polygon_list(), colors=list(colors), height=snap.height,
+                         linewidth=0.15)
+        ax.step(r.h, r.y, where="mid", color="k", lw=1.2, label="front h(y)")
+        ax.axvline(r.base, color="0.35", ls="--", lw=0.8, label="base (median h)")
+        for f in r.fingers:
+            ax.annotate(f"{f.length:.0f} µm", (r.base + f.length, f.tip), xytext=(4, 0),
+                        textcoords="offset points", va="center", fontsize=8)
+        n_lead = int((lead == 1).sum()) if lead is not None else 0
+        ax.set_title(f"{label}: t = {fr.time:.0f} hr, {len(fr.id)} cells"
+                     + (f", {n_lead} leaders (red)" if lead is not None else "")
+                     + f"; W = {r.width:.1f} µm, {r.count} finger(s)", fontsize=10)
+        ax.set_xlim(0.0, x_max)
+        ax.set_ylim(0.0, height)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (µm)")
+        ax.set_ylabel("y (µm)")
+        ax.legend(loc="lower left", fontsize=8)
+        print(f"{label}: t = {fr.time:.1f} hr, {len(fr.id)} cells, W = {r.width:.2f} µm, "
+              f"base {r.base:.1f} µm, fingers {[round(f.length, 1) for f in r.fingers]}")
+
+    axw = fig.add_subplot(grid[2, 0])
+    axn = fig.add_subplot(grid[2, 1])
+    for label, s in all_series.items():
+        t = [ti for ti, _ in s]
+        axw.plot(t, [r.width for _, r in s], label=label.split(" ")[0])
+        axn.plot(t, [r.count for _, r in s], label=label.split(" ")[0])
+    axw.set_xlabel("t (hr)")
+    axw.set_ylabel("front width W (µm)")
+    axw.legend(fontsize=8)
+    axn.set_xlabel("t (hr)")
+    axn.set_ylabel(f"fingers (longer than 10 µm)")
+    axn.legend(fontsize=8)
+    fig.tight_layout()
+    out = Path(args.output)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out)
+    print(f"figure: {out}")
+
+
+if __name__ == "__main__":
+    main()
