@@ -17,7 +17,7 @@ from cellsheet.errors import RuleError
 from cellsheet.io import open_run
 from cellsheet.runner import prepare_run, resume_run
 from cellsheet.testing import (MembershipCheck, check_rule, check_run_file, check_simulation)
-from cellsheet_rules.fingering import Leaders, SurfaceRemoval, front_cells
+from cellsheet_rules.fingering import Leaders, SurfaceRemoval, front_cells, surface_cells
 
 ROOT = Path(__file__).resolve().parent.parent
 FINGERING = ROOT / "examples" / "fingering.toml"
@@ -95,6 +95,21 @@ def test_only_front_cells_become_leaders_or_are_removed():
     assert set(sim.tissue.ids.tolist()) == set(range(64)) - set(front_ids.tolist())
 
 
+def test_the_rim_of_a_hole_is_no_surface():
+    sim = cellsheet.Simulation(small("initial.columns=30", "initial.rows=30"))
+    t = sim.tissue
+    x, y = t.position[:, 0], t.position[:, 1]
+    t.remove(np.flatnonzero(np.hypot(x - x.mean(), y - y.mean()) < 14.0))  # a hole inside
+    geo = sim.geometry
+    front = front_cells(geo)
+    surface = surface_cells(geo, t.position, sim.boundary.height, 20.0)
+    rim = front & (t.position[:, 0] < x.max() - 20.0)
+    assert rim.sum() >= 6  # the hole's rim touches front ghosts ...
+    assert not (surface & rim).any()  # ... but is no surface
+    assert np.array_equal(surface, front & ~rim)
+    assert np.array_equal(surface_cells(geo, t.position, sim.boundary.height, 0.0), front)
+
+
 def test_leaders_are_spared_and_driven_along_their_direction():
     sim = cellsheet.Simulation(small("rules.leaders.rate=1e6", "rules.leaders.max_count=2",
                                      "rules.surface_removal.rate=1e6"))
@@ -111,6 +126,22 @@ def test_leaders_are_spared_and_driven_along_their_direction():
     drift = rule.cellsheet_motility_drift(sim.tissue)
     assert np.allclose(drift[lead], rule.params.F * sim.tissue["leader_dir"][lead])
     assert not drift[~lead].any()
+
+
+def test_a_leader_that_loses_its_hold_lets_go():
+    sim = cellsheet.Simulation(small("rules.leaders.rate=1e6", "rules.leaders.max_count=0",
+                                     "rules.surface_removal.enabled=false")).run(30)
+    t, geo = sim.tissue, sim.geometry
+    lead = t["leader"] != 0
+    z = geo.coordination
+    cut = int(z[lead].max())  # some leaders touch fewer cells than this, some not
+    assert (z[lead] < cut).any() and (z[lead] >= cut).any()
+    t.motility = np.ones((len(t), 2))
+    held = Leaders(Leaders.Params(rate=0.0, min_contacts=cut))
+    held.cellsheet_mark(sim, t, geo)
+    lost = lead & (z < cut)
+    assert not (t["leader"][lost]).any() and not t.motility[lost].any()
+    assert (t["leader"][lead & ~lost] == 1).all() and (t.motility[~lost] == 1.0).all()
 
 
 def test_a_leader_with_a_lifetime_becomes_an_ordinary_cell_again():

@@ -8,7 +8,8 @@ a constant drift F e_i, so a leader's motility settles at F/α₂ along e_i, str
 others' and persistent (e_i does not turn). ``surface_removal`` removes front cells at random
 (a rate per front cell); leaders are spared. Front cells are those whose Voronoi cell touches
 a front ghost (``geometry.front_ghosts`` is non-zero), the cells the bias to free space acts
-on.
+on; both rules take only those within ``depth`` of the leading edge (the surface), so that
+the rim of a hole inside the sheet neither leads nor loses cells.
 
 Both draw one uniform number per cell per step from ``sim.rng`` (whatever the rates), so a
 run's random stream does not depend on how many cells are at the front.
@@ -19,6 +20,7 @@ from __future__ import annotations
 import attrs
 import numpy as np
 
+from cellsheet.analysis.front import front_profile
 from cellsheet.hooks import Rule, hookimpl
 from cellsheet.scene import param
 
@@ -27,6 +29,19 @@ def front_cells(geometry) -> np.ndarray:
     """(N,) bool: the cell touches a front ghost (free space)."""
     g = geometry.front_ghosts
     return (g[:, 0] != 0.0) | (g[:, 1] != 0.0)
+
+
+def surface_cells(geometry, positions, height: float, depth: float) -> np.ndarray:
+    """(N,) bool: front cells within ``depth`` µm of the leading edge, the largest x of the
+    cells in their band of y (``cellsheet.analysis.front.front_profile``); so the rim of a
+    hole inside the sheet is no surface. ``depth`` 0: every front cell."""
+    front = front_cells(geometry)
+    if depth <= 0.0 or not front.any():
+        return front
+    y, h = front_profile(positions, height)
+    edge = height / len(h)
+    b = np.clip((np.mod(positions[:, 1], height) // edge).astype(np.int64), 0, len(h) - 1)
+    return front & (positions[:, 0] >= h[b] - depth)
 
 
 def per_step(rate: float, dt: float) -> float:
@@ -45,7 +60,7 @@ class Leaders(Rule):
     an ordinary cell."""
 
     name = "leaders"
-    needs = frozenset({"front_ghosts"})
+    needs = frozenset({"front_ghosts", "coordination"})
     reads = frozenset({"leader", "leader_dir", "leader_until"})
     columns = {"leader": ((), np.int8, 0), "leader_dir": ((2,), np.float64, 0.0),
                "leader_until": ((), np.float64, np.inf)}
@@ -63,6 +78,15 @@ class Leaders(Rule):
                          doc="leader drive F: a leader's motility settles at F/α₂ along e_i",
                          source="chosen (examples/fingering.toml)")
         inherit: bool = param(False, doc="daughters of a leader are leaders (same e_i)")
+        depth: float = param(20.0, unit="µm", min=0.0,
+                             doc="only front cells within this distance of the leading edge "
+                                 "count (0: every front cell, the rims of holes too)",
+                             source="chosen (examples/fingering.toml)")
+        min_contacts: int = param(0, min=0,
+                                  doc="a leader whose Voronoi cell touches fewer cells than "
+                                      "this lets go: it becomes an ordinary cell and its "
+                                      "motility is reset to zero (0: never)",
+                                  source="chosen (examples/fingering.toml)")
         lifetime: float = param(0.0, unit="hr", min=0.0,
                                 doc="a leader stays one for Exp(lifetime), then becomes an "
                                     "ordinary cell (0: for ever)",
@@ -74,13 +98,18 @@ class Leaders(Rule):
         n = len(tissue)
         leader = tissue["leader"]
         done = (leader != 0) & (tissue["leader_until"] <= sim.time + 1e-12)
-        if done.any():  # the lifetime is over: ordinary cells again
+        if p.min_contacts:  # a leader that lost its hold on the sheet lets go
+            lost = (leader != 0) & (geometry.coordination < p.min_contacts)
+            tissue.motility[lost] = 0.0
+            done |= lost
+        if done.any():  # ordinary cells again
             leader[done] = 0
             tissue["leader_dir"][done] = 0.0
             tissue["leader_until"][done] = np.inf
             sim.emit("leader_end", tissue.ids[done])
         u = sim.rng.random(n)
-        new = front_cells(geometry) & (leader == 0) & (u < per_step(p.rate, sim.dt))
+        surface = surface_cells(geometry, tissue.position, sim.boundary.height, p.depth)
+        new = surface & (leader == 0) & (u < per_step(p.rate, sim.dt))
         if p.max_count:
             room = max(p.max_count - int(np.count_nonzero(leader)), 0)
             rows = np.flatnonzero(new)
@@ -128,11 +157,17 @@ class SurfaceRemoval(Rule):
                             doc="rate at which a front cell is removed",
                             source="chosen (examples/fingering.toml)")
         spare_leaders: bool = param(True, doc="leaders (column 'leader') are never removed")
+        depth: float = param(20.0, unit="µm", min=0.0,
+                             doc="only front cells within this distance of the leading edge "
+                                 "count (0: every front cell, the rims of holes too)",
+                             source="chosen (examples/fingering.toml)")
 
     @hookimpl
     def cellsheet_removal(self, sim, tissue, geometry):
         u = sim.rng.random(len(tissue))
-        out = front_cells(geometry) & (u < per_step(self.params.rate, sim.dt))
+        p = self.params
+        surface = surface_cells(geometry, tissue.position, sim.boundary.height, p.depth)
+        out = surface & (u < per_step(p.rate, sim.dt))
         if self.params.spare_leaders and "leader" in tissue:
             out &= tissue["leader"] == 0
         return out
