@@ -11,8 +11,9 @@ a front ghost (``geometry.front_ghosts`` is non-zero), the cells the bias to fre
 on; both rules take only those within ``depth`` of the leading edge (the surface), so that
 the rim of a hole inside the sheet neither leads nor loses cells.
 
-Both draw one uniform number per cell per step from ``sim.rng`` (whatever the rates), so a
-run's random stream does not depend on how many cells are at the front.
+Both draw one uniform number per cell and step from ``sim.rng``, whatever the rates and
+however many cells are at the front (``leaders`` with a ``lifetime`` also one exponential per
+new leader), so the same scene and seed give the same run.
 """
 
 from __future__ import annotations
@@ -50,11 +51,12 @@ def per_step(rate: float, dt: float) -> float:
 
 
 class Leaders(Rule):
-    """Front cells become leaders at ``rate`` (per hour and front cell, at most ``max_count``
-    at once); a leader's motility gets the drift F e_i, e_i the unit vector to free space of
-    the cell when it was marked. With ``lifetime`` > 0 a leader is one for an Exp(lifetime)
-    time (column ``leader_until``, a time on the clock), then an ordinary cell again (event
-    ``"leader_end"``). Columns: ``leader`` (int8, 1 for a leader; stored in every frame as
+    """Surface cells (front cells within ``depth`` of the leading edge) become leaders at
+    ``rate`` (per hour and cell, at most ``max_count`` at once); a leader's motility gets the
+    drift F e_i, e_i the unit vector to free space of the cell when it was marked. A leader
+    that touches fewer than ``min_contacts`` cells lets go (an ordinary cell again, its
+    motility reset to zero); with ``lifetime`` > 0 a leader is one for an Exp(lifetime) time
+    (column ``leader_until``, a time on the clock). Either end is an event ``"leader_end"``. Columns: ``leader`` (int8, 1 for a leader; stored in every frame as
     ``/cells/leader``), ``leader_dir`` (e_i, zero for other cells), ``leader_until``. A
     daughter of a leader is a leader with the same e_i and end when ``inherit`` is true, else
     an ordinary cell."""
@@ -143,7 +145,8 @@ class Leaders(Rule):
 
 
 class SurfaceRemoval(Rule):
-    """Front cells are removed at ``rate`` (per hour and front cell); leaders are spared when
+    """Surface cells (front cells within ``depth`` of the leading edge) are removed at
+    ``rate`` (per hour and cell); leaders are spared when
     ``spare_leaders`` is true (and the scene has ``leaders``). Removed cells leave the tissue
     and every later frame; their ids are never used again (an event ``"removal"``)."""
 
