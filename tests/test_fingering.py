@@ -17,7 +17,8 @@ from cellsheet.errors import RuleError
 from cellsheet.io import open_run
 from cellsheet.runner import prepare_run, resume_run
 from cellsheet.testing import (MembershipCheck, check_rule, check_run_file, check_simulation)
-from cellsheet_rules.fingering import Leaders, SurfaceRemoval, front_cells, surface_cells
+from cellsheet_rules.fingering import (Leaders, SurfaceRemoval, front_cells, ordinary_contacts,
+                                       surface_cells)
 
 ROOT = Path(__file__).resolve().parent.parent
 FINGERING = ROOT / "examples" / "fingering.toml"
@@ -133,7 +134,8 @@ def test_a_leader_that_loses_its_hold_lets_go():
                                      "rules.surface_removal.enabled=false")).run(30)
     t, geo = sim.tissue, sim.geometry
     lead = t["leader"] != 0
-    z = geo.coordination
+    z = ordinary_contacts(geo, t["leader"])
+    assert (z[lead] < geo.coordination[lead]).any()  # leaders touching leaders do not count
     cut = int(z[lead].max())  # some leaders touch fewer cells than this, some not
     assert (z[lead] < cut).any() and (z[lead] >= cut).any()
     t.motility = np.ones((len(t), 2))

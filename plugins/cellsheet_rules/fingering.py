@@ -45,6 +45,13 @@ def surface_cells(geometry, positions, height: float, depth: float) -> np.ndarra
     return front & (positions[:, 0] >= h[b] - depth)
 
 
+def ordinary_contacts(geometry, leader: np.ndarray) -> np.ndarray:
+    """(N,) the number of Voronoi neighbours of each cell that are no leaders (ghosts do not
+    count): a group of leaders holds on to the sheet only through ordinary cells."""
+    nb = geometry.neighbours
+    return np.bincount(nb.i[leader[nb.j] == 0], minlength=len(leader))
+
+
 def per_step(rate: float, dt: float) -> float:
     """The probability of an event of a Poisson process of ``rate`` (1/hr) in ``dt`` (hr)."""
     return float(-np.expm1(-rate * dt))
@@ -54,7 +61,7 @@ class Leaders(Rule):
     """Surface cells (front cells within ``depth`` of the leading edge) become leaders at
     ``rate`` (per hour and cell, at most ``max_count`` at once); a leader's motility gets the
     drift F e_i, e_i the unit vector to free space of the cell when it was marked. A leader
-    that touches fewer than ``min_contacts`` cells lets go (an ordinary cell again, its
+    that touches fewer than ``min_contacts`` ordinary cells (leaders do not count) lets go (an ordinary cell again, its
     motility reset to zero); with ``lifetime`` > 0 a leader is one for an Exp(lifetime) time
     (column ``leader_until``, a time on the clock). Either end is an event ``"leader_end"``. Columns: ``leader`` (int8, 1 for a leader; stored in every frame as
     ``/cells/leader``), ``leader_dir`` (e_i, zero for other cells), ``leader_until``. A
@@ -62,7 +69,7 @@ class Leaders(Rule):
     an ordinary cell."""
 
     name = "leaders"
-    needs = frozenset({"front_ghosts", "coordination"})
+    needs = frozenset({"front_ghosts", "neighbours"})
     reads = frozenset({"leader", "leader_dir", "leader_until"})
     columns = {"leader": ((), np.int8, 0), "leader_dir": ((2,), np.float64, 0.0),
                "leader_until": ((), np.float64, np.inf)}
@@ -85,9 +92,10 @@ class Leaders(Rule):
                                  "count (0: every front cell, the rims of holes too)",
                              source="chosen (examples/fingering.toml)")
         min_contacts: int = param(0, min=0,
-                                  doc="a leader whose Voronoi cell touches fewer cells than "
-                                      "this lets go: it becomes an ordinary cell and its "
-                                      "motility is reset to zero (0: never)",
+                                  doc="a leader whose Voronoi cell touches fewer ordinary "
+                                      "cells (no leaders) than this lets go: it becomes an "
+                                      "ordinary cell and its motility is reset to zero "
+                                      "(0: never)",
                                   source="chosen (examples/fingering.toml)")
         lifetime: float = param(0.0, unit="hr", min=0.0,
                                 doc="a leader stays one for Exp(lifetime), then becomes an "
@@ -101,7 +109,7 @@ class Leaders(Rule):
         leader = tissue["leader"]
         done = (leader != 0) & (tissue["leader_until"] <= sim.time + 1e-12)
         if p.min_contacts:  # a leader that lost its hold on the sheet lets go
-            lost = (leader != 0) & (geometry.coordination < p.min_contacts)
+            lost = (leader != 0) & (ordinary_contacts(geometry, leader) < p.min_contacts)
             tissue.motility[lost] = 0.0
             done |= lost
         if done.any():  # ordinary cells again
