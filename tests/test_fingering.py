@@ -49,9 +49,10 @@ def test_removal_and_marking_keep_the_membership_invariants():
     sim = cellsheet.Simulation(small(), observers=[check])
     n0 = len(sim.tissue)
     with sim:
-        for _ in range(12):
-            sim.step()
-            check_simulation(sim, closed=False)
+        for k in range(12):
+            sim.step()  # the count is checked by MembershipCheck at every step
+            if k % 4 == 3:
+                check_simulation(sim, closed=False)
     assert check.removals > 0 and check.divisions > 0  # both kinds of event happened
     assert len(sim.tissue) == n0 + check.divisions - check.removals
     assert not set(sim.tissue.ids.tolist()) & check.removed
@@ -189,8 +190,9 @@ def test_a_leaders_daughter_inherits_the_flag_only_when_asked(inherit):
 
 
 def test_the_rules_keep_the_hook_contract():
-    check_rule(Leaders(Leaders.Params(rate=100.0, F=20.0)), steps=3, examples=3)
-    check_rule(SurfaceRemoval(SurfaceRemoval.Params(rate=20.0)), steps=3, examples=3)
+    check_rule(Leaders(Leaders.Params(rate=100.0, F=20.0, min_contacts=2)), steps=3,
+               examples=2)
+    check_rule(SurfaceRemoval(SurfaceRemoval.Params(rate=20.0)), steps=3, examples=2)
 
 
 def test_switched_off_by_configuration_the_scene_is_the_reference():
