@@ -6,6 +6,8 @@
   a ``Tissue`` + ``Geometry``, or a stored frame (geometry rebuilt on the stored positions);
 - ``profiles``: binned profiles over normalised x (A(x), |γ6(x)|, N±(x), P(s±)(x), speed);
 - ``series``: N_t, v̄(t), x_b(t), the border speed, velocity and motility fields;
+- ``front``: the front's roughness, its profile h(y), width and fingers
+  (``front.front_roughness``, the observer ``front.FrontRoughnessSeries``);
 - ``ensemble_stats``: ⟨·⟩ over runs with the standard deviation and standard error;
 - ``rundata``: ``load_run`` -> ``RunData``, what the table and the calibrator read from a
   run file; ``open_frames`` -> ``RunFrames``: every frame's per-cell observables as columns
