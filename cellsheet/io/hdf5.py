@@ -108,7 +108,7 @@ class FrameWriter(Rule):
         self._last_step = -1
         self._stats_written = 0  # rows of sim.step_stats already in /steps
         self.extra: dict = {}  # rule columns stored in every frame (output_columns)
-        self._events: list = []  # (step, kind, ids, others) not yet written
+        self._events: list = []  # (step, time, kind, ids, others) not yet written
         self.broken: str | None = None  # why the file can no longer be written
         # one writer per file: the lock comes before anything touches the file
         if isinstance(lock, FileLock):
@@ -182,8 +182,9 @@ class FrameWriter(Rule):
         total = sum(chunk_growth(f["cells/" + name], n) for name in [*CELL_FIELDS, *self.extra])
         total += sum(chunk_growth(f["frames/" + name], 1) for name in FRAME_FIELDS)
         if "events" in f:
-            e = sum(len(ids) for _, _, ids, _ in self._events)
-            total += sum(chunk_growth(f["events/" + name], e) for name in EVENT_FIELDS)
+            e = sum(len(event[3]) for event in self._events)
+            total += sum(chunk_growth(f["events/" + name], e) for name in EVENT_FIELDS
+                         if "events/" + name in f)
         if "vertices" in f:
             total += chunk_growth(f["cells/vertex_count"], n)
             total += chunk_growth(f["frames/vertex_offset"], 1)
