@@ -1,4 +1,5 @@
-"""The boundary of the strip: periodic in y, a wall at x = x_min, a free front.
+"""The boundaries: the strip (periodic in y, a wall at x = x_min, a free front) and the
+periodic box (periodic in x and y; ``PeriodicBox`` below).
 
 The free boundary is the alpha shape of the particles (the union of Delaunay triangles whose
 circumradius is at most ``alpha_radius``, plus any particle that belongs to none). It is
@@ -13,6 +14,7 @@ from __future__ import annotations
 import attrs
 import numpy as np
 
+from .errors import NumericalInstabilityError
 from .geometry.cell_mesh import CellMesh
 from .geometry.ghost_kernels import (alpha_boundary, corner_arcs, edge_ghosts, keep_ghosts,
                                      wrap_y)
@@ -37,6 +39,7 @@ class Boundary:
 
     height: float
     x_min: float = 0.0
+    kind = "strip"  # boundary.kind of the scene (a class attribute: not a constructor argument)
     alpha_radius: float = 12.0
     r_offset: float = 4.0
     ghost_spacing: float = 2.0
@@ -48,9 +51,13 @@ class Boundary:
     tessellation: str = "track"
 
     @classmethod
-    def from_scene(cls, scene, height: float) -> "Boundary":
-        """The boundary a scene describes, for a strip of ``height``."""
+    def from_scene(cls, scene, height: float) -> "Boundary | PeriodicBox":
+        """The boundary a scene describes (``boundary.kind``), for a strip of ``height``
+        (for the box: its height; the width is ``box_width(scene)``)."""
         b = scene.boundary
+        if b.kind == "periodic_box":
+            return PeriodicBox(height=height, width=box_width(scene), x_min=scene.domain.x_min,
+                               backend=b.triangulator)
         return cls(height=height, x_min=scene.domain.x_min, alpha_radius=b.alpha_radius,
                    r_offset=b.r_offset, ghost_spacing=b.ghost_spacing, wall_zone=b.wall_zone,
                    backend=b.triangulator, tessellation=b.tessellation)
@@ -141,3 +148,111 @@ class Boundary:
         front = g[:, 0] > self.x_min + self.wall_zone
         return Ghosts(g, front, segments, mesh)
 
+
+
+# -- the periodic box ----------------------------------------------------------------------------
+def box_width(scene) -> float:
+    """The width of the periodic box a scene describes: ``domain.width``, or for a hexagonal
+    sheet the width of its ``initial.columns`` (an even number, so the lattice closes on
+    itself)."""
+    from .initial import hexagonal_width  # initial imports limits, which imports nothing here
+
+    if scene.initial.kind == "hexagonal":
+        return hexagonal_width(scene.initial.columns, scene.initial.mean_area)
+    return float(scene.domain.width)
+
+
+@attrs.define
+class PeriodicBox:
+    """A box [x_min, x_min + width) x [0, height), periodic in x and in y: no wall, no free
+    boundary, no ghosts. Every cell's Voronoi polygon is its polygon in the periodic
+    tessellation of the plane, built from the cells and their images within ``margin`` of the
+    box (the images of all eight neighbouring boxes that come that close)."""
+
+    height: float
+    width: float
+    x_min: float = 0.0
+    backend: str = "auto"
+    kind = "periodic_box"
+    # never the kept mesh of the strip (``MeshTracker``): the box is triangulated every step
+    tessellation = "rebuild"
+    # the image band, in mean cell spacings √(L_x L_y / N); widened when a cell reaches further
+    MARGIN_SPACINGS = 4.0
+
+    @property
+    def margin(self) -> float:
+        """Width of the image band for a sheet at the reference spacing (``cell_mesh``
+        chooses the band it needs for the positions it is given)."""
+        return min(self.width, self.height)
+
+    def wrap(self, positions: np.ndarray) -> None:
+        """Bring x into [x_min, x_min + width) and y into [0, height), in place."""
+        for axis, lo, size in ((0, self.x_min, self.width), (1, 0.0, self.height)):
+            c = positions[:, axis]
+            c -= lo
+            np.mod(c, size, out=c)
+            c[c >= size] = 0.0  # np.mod can return exactly `size` for tiny negative inputs
+            c += lo
+
+    def minimum_image(self, d: np.ndarray) -> np.ndarray:
+        """Separations (K, 2) brought to their shortest periodic image, in place."""
+        d[:, 0] -= self.width * np.round(d[:, 0] / self.width)
+        d[:, 1] -= self.height * np.round(d[:, 1] / self.height)
+        return d
+
+    def periodic_images(self, points: np.ndarray, margin: float | None = None
+                        ) -> tuple[np.ndarray, np.ndarray]:
+        """Points, then their images in the eight neighbouring boxes that lie within
+        ``margin`` of the box; returns (extended points, index of the original point for
+        each)."""
+        m = self.margin if margin is None else float(margin)
+        pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
+        out, src = [pts], [np.arange(len(pts))]
+        lo = np.array([self.x_min - m, -m])
+        hi = np.array([self.x_min + self.width + m, self.height + m])
+        for sx in (-1, 0, 1):
+            for sy in (-1, 0, 1):
+                if sx == 0 and sy == 0:
+                    continue
+                img = pts + np.array([sx * self.width, sy * self.height])
+                keep = np.flatnonzero(((img >= lo) & (img < hi)).all(axis=1))
+                out.append(img[keep])
+                src.append(keep)
+        return np.concatenate(out), np.concatenate(src)
+
+    def cell_mesh(self, points: np.ndarray) -> CellMesh:
+        """Delaunay triangulation of the cells and their images (no anchors, no frame: the
+        images enclose every cell). The image band starts at ``MARGIN_SPACINGS`` mean
+        spacings and is widened until every cell's triangles have circumcircles inside it
+        (twice the distance to its furthest Voronoi vertex), so each cell's star is the one
+        of the infinite periodic set; a cell that reaches further than the box itself is an
+        error."""
+        pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
+        n = len(pts)
+        full = max(self.width, self.height)
+        margin = min(self.MARGIN_SPACINGS * np.sqrt(self.width * self.height / max(n, 1)),
+                     full)
+        while True:
+            ext, src = self.periodic_images(pts, margin)
+            tris, nbr = delaunay_adjacency(ext, self.backend)
+            mesh = CellMesh(ext, src, tris, nbr, (len(ext), len(ext)))
+            if not len(tris):
+                return mesh
+            cc, _ = mesh.circumcentres
+            corner = tris.ravel()
+            real = corner < n
+            reach = np.hypot(*(cc[np.repeat(np.arange(len(tris)), 3)[real]]
+                               - ext[corner[real]]).T)
+            if not len(reach) or 2.0 * reach.max() <= margin:
+                return mesh
+            if margin >= full:
+                raise NumericalInstabilityError(
+                    f"a cell's Voronoi polygon reaches {reach.max():.3g} µm from it, more than "
+                    f"half the periodic box ({self.width:g} x {self.height:g} µm): too few "
+                    f"cells for the box")
+            margin = min(2.0 * margin, full)
+
+    def ghosts(self, points: np.ndarray, mesh: CellMesh | None = None) -> Ghosts:
+        """No ghosts: every cell is closed by its neighbours and their images."""
+        return Ghosts(np.empty((0, 2)), np.zeros(0, dtype=bool), np.empty((0, 2, 2)),
+                      mesh if mesh is not None else self.cell_mesh(points))

@@ -15,7 +15,7 @@ _COLUMNS = ("position", "velocity", "motility")
 
 
 @njit(cache=True)
-def _scan(position, velocity, motility, before, height, local_area, fraction):
+def _scan(position, velocity, motility, before, height, width, local_area, fraction):
     """(first non-finite column or -1, its cell) and (cell with the largest jump/limit or -1,
     its jump, its limit), limit = fraction · √(local_area/π); cells with a zero limit count
     as infinitely far over it when they moved at all."""
@@ -42,6 +42,11 @@ def _scan(position, velocity, motility, before, height, local_area, fraction):
             dy -= height
         elif dy < -half:
             dy += height
+        if width > 0.0:  # the periodic box wraps x too
+            if dx > 0.5 * width:
+                dx -= width
+            elif dx < -0.5 * width:
+                dx += width
         jump2 = dx * dx + dy * dy
         limit2 = f2 * local_area[i]
         if limit2 > 0.0:
@@ -55,17 +60,21 @@ def _scan(position, velocity, motility, before, height, local_area, fraction):
     dx = position[worst, 0] - before[worst, 0]
     dy = position[worst, 1] - before[worst, 1]
     dy -= height * np.round(dy / height)
+    if width > 0.0:
+        dx -= width * np.round(dx / width)
     return -1, -1, worst, np.hypot(dx, dy), fraction * np.sqrt(local_area[worst] / np.pi)
 
 
 def check_step(tissue, before: np.ndarray, height: float, local_area, fraction: float,
-               step: int, dt: float) -> None:
+               step: int, dt: float, width: float = 0.0) -> None:
     """Raise ``NumericalInstabilityError`` (step, cell, cause) if the step just taken is bad.
-    ``local_area`` (N,) is each cell's reference area, or None to check finiteness only."""
+    ``local_area`` (N,) is each cell's reference area, or None to check finiteness only.
+    ``width`` > 0: x is periodic with that period too (the periodic box)."""
     local = np.empty(0) if local_area is None else np.ascontiguousarray(local_area, np.float64)
     col, cell, worst, jump, limit = _scan(
         np.ascontiguousarray(tissue.position), np.ascontiguousarray(tissue.velocity),
-        np.ascontiguousarray(tissue.motility), before, float(height), local, float(fraction))
+        np.ascontiguousarray(tissue.motility), before, float(height), float(width), local,
+        float(fraction))
     if col >= 0:
         _fail(f"{_COLUMNS[col]} became non-finite", "", step, int(tissue.ids[cell]),
               _COLUMNS[col])

@@ -28,6 +28,62 @@ def hexagonal_sheet(columns: int, rows: int, mean_area: float, x_start: float,
     return pts, height
 
 
+def hexagonal_width(columns: int, mean_area: float) -> float:
+    """The width of ``columns`` columns of the hexagonal lattice of ``hexagonal_sheet``: the
+    period in x of a sheet with an even number of columns."""
+    return float(columns * np.sqrt(2.0 * mean_area / np.sqrt(3.0)) * np.sqrt(3.0) / 2.0)
+
+
+def _box_positions(scene, rng: np.random.Generator) -> tuple[np.ndarray, float]:
+    """The initial cells of a periodic box (``boundary.kind = "periodic_box"``): a hexagonal
+    sheet that closes on itself in x and y, or positions from a file or a run, brought into
+    the box."""
+    from .boundary import box_width
+
+    ini, dom = scene.initial, scene.domain
+    if ini.kind == "hexagonal":
+        if ini.columns % 2:
+            raise InitialConditionError(
+                f"a hexagonal sheet in a periodic box needs an even number of columns (got "
+                f"{ini.columns}): an odd one does not close on itself in x",
+                key="initial.columns")
+        if dom.width:
+            raise InitialConditionError(
+                "domain.width must stay 0 for a hexagonal sheet, whose columns fix the box "
+                "width", key="domain.width")
+        d = np.sqrt(2.0 * ini.mean_area / np.sqrt(3.0))
+        pts, height = hexagonal_sheet(ini.columns, ini.rows, ini.mean_area,
+                                      dom.x_min + 0.25 * d, ini.jitter, rng)
+    else:
+        if dom.width <= 0:
+            raise InitialConditionError(f"initial.kind = '{ini.kind}' in a periodic box needs "
+                                        "domain.width > 0", key="domain.width")
+        if ini.kind == "run":
+            start = read_run_start(scene)
+            pts, height = np.array(start.columns["position"], dtype=np.float64), start.height
+        else:
+            if not ini.file:
+                raise InitialConditionError("kind = 'file' needs initial.file",
+                                            key="initial.file")
+            path = Path(ini.file)
+            if not path.is_absolute():
+                path = Path(scene.base_dir) / path
+            pts = read_positions(path)
+            if dom.height <= 0:
+                raise InitialConditionError("positions from a file need domain.height > 0",
+                                            key="domain.height")
+            height = dom.height
+    bad = ~np.isfinite(pts).all(axis=1)
+    if bad.any():
+        raise InitialConditionError(f"initial position {int(np.flatnonzero(bad)[0])} is not "
+                                    "finite", key="initial")
+    width = box_width(scene)
+    pts = np.array(pts, dtype=np.float64)
+    pts[:, 0] = dom.x_min + np.mod(pts[:, 0] - dom.x_min, width)
+    pts[:, 1] = np.mod(pts[:, 1], height)
+    return pts, float(height)
+
+
 def initial_positions(scene, rng: np.random.Generator) -> tuple[np.ndarray, float]:
     """The initial cells of ``scene`` (``initial.kind``) and the strip height, checked:
     finite, in front of the wall, inside the strip, within ``cellsheet.limits``.
@@ -38,6 +94,8 @@ def initial_positions(scene, rng: np.random.Generator) -> tuple[np.ndarray, floa
         raise cls(message, key=key, source=scene.source or None)
 
     ini, dom = scene.initial, scene.domain
+    if scene.boundary.kind == "periodic_box":
+        return _box_positions(scene, rng)
     if ini.kind == "hexagonal":
         limits.check(scene.boundary, ini, limits.hexagonal_extent(ini, dom), fail)
         pts, height = hexagonal_sheet(ini.columns, ini.rows, ini.mean_area,

@@ -499,7 +499,8 @@ class Simulation:
                 nb = geo.neighbours
                 local = kernels.smallest_around(local, nb.i, nb.j)
         check_step(self.tissue, before, self.boundary.height, local,
-                   self.scene.run.max_step_fraction, self.step_index + 1, dt)
+                   self.scene.run.max_step_fraction, self.step_index + 1, dt,
+                   getattr(self.boundary, "width", 0.0))
 
     def _divide(self) -> None:
         """Gates (in the order the plan fixed, stopping when none pass), placement,
@@ -565,8 +566,11 @@ class Simulation:
             raise self._bad(name, hook, f"{pos[j].tolist()} for the daughter of cell "
                             f"{int(tissue.ids[mothers[j]])}", expected)
         d = pos - tissue.position[mothers]
-        h = self.boundary.height
-        d[:, 1] -= h * np.round(d[:, 1] / h)  # minimum image across the seam
+        if hasattr(self.boundary, "minimum_image"):  # the periodic box
+            self.boundary.minimum_image(d)
+        else:
+            h = self.boundary.height
+            d[:, 1] -= h * np.round(d[:, 1] / h)  # minimum image across the seam
         area = geo.areas[mothers] if "areas" in geo.__dict__ else tissue["area"][mothers]
         reach = FAR_FROM_MOTHER * np.sqrt(np.maximum(area, 0.0) / np.pi)
         far = np.hypot(d[:, 0], d[:, 1]) > reach  # False where the area is not known (NaN)

@@ -19,6 +19,10 @@ Products (the names rules list in ``needs``):
 ``polygons``      every cell's polygon, counter-clockwise, as a ragged array.
 ``ghost_contact`` whether each cell shares a Voronoi edge with a ghost (the ghost-bordered
                   outermost rows, at the front and behind the wall).
+``perimeters``    perimeter of each cell's Voronoi polygon (edges to ghosts included).
+``tessellation``  the Delaunay triangulation every product is read from (``Tessellation``:
+                  points, their cells, triangles, adjacency, circumcentres), for rules that
+                  differentiate through the Voronoi vertices (``shape_energy``).
 ================= ==============================================================================
 """
 
@@ -59,7 +63,7 @@ class cached_property:
 
 
 PRODUCTS = ("areas", "neighbours", "coordination", "centroids", "vertices", "front_ghosts",
-            "polygons", "ghosts", "ghost_contact")
+            "polygons", "ghosts", "ghost_contact", "perimeters", "tessellation")
 
 def sum_per_cell(rows: np.ndarray, vectors: np.ndarray, n: int) -> np.ndarray:
     """(n, 2) sums of ``vectors`` (E, 2) grouped by ``rows`` (E,): the whole-array form of
@@ -149,6 +153,11 @@ class Geometry:
         b = self.boundary
         g = self.ghosts
         mesh = g.mesh if g.mesh is not None else b.cell_mesh(self.positions)
+        if b.kind == "periodic_box":  # no ghosts: the cells' mesh is the tessellation
+            k = len(mesh.points)
+            return Tessellation(mesh.points, mesh.source, np.full(k, -1, dtype=np.int64),
+                                mesh.triangles, mesh.neighbours, mesh.circumcentres[0],
+                                mesh.frame)
         k = len(mesh.points)
         ext, owner, ghost_index, tris, nbr, changed = voronoi_kernels.with_ghosts(
             mesh.points, mesh.source, np.ascontiguousarray(g.points, dtype=np.float64),
@@ -261,6 +270,26 @@ class Geometry:
         ghost_index, e = self._mesh.ghost_index, self._edges
         hit = (ghost_index[e.dst] >= 0) & (e.length > DEGENERATE_EDGE)
         return np.bincount(e.src[hit], minlength=self.n) > 0
+
+    @cached_property
+    def perimeters(self) -> np.ndarray:
+        """(N,) perimeter of each cell's Voronoi polygon: the sum of its edges' lengths (a
+        cell's star is closed, so every length is finite)."""
+        self._mark("perimeters")
+        e = self._edges
+        return np.bincount(e.src, weights=e.length, minlength=self.n)
+
+    @cached_property
+    def tessellation(self) -> Tessellation:
+        """The Delaunay triangulation of cells, images and ghosts that every product is read
+        from: ``points`` (the first N are the cells, in row order), ``owner`` (the cell each
+        point copies, -1 for ghosts and fixed points), ``ghost_index``, counter-clockwise
+        ``triangles``, ``neighbours`` (``neighbours[t, k]`` is the triangle across the side
+        opposite corner k, -1 on the hull) and ``circumcentres`` (the Voronoi vertices). The
+        star of every cell is checked closed."""
+        self._mark("tessellation")
+        self._cells  # fails clearly on lost or open cells
+        return self._mesh
 
     @cached_property
     def polygons(self) -> "Polygons":

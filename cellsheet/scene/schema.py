@@ -55,11 +55,20 @@ class DomainConfig:
                           doc="strip height L_y (periodic in y); 0 = from the initial sheet. "
                               "Required for kind = 'file'; must stay 0 for 'hexagonal', whose "
                               "rows fix it")
-    x_min: float = param(0.0, unit="µm", doc="position of the wall")
+    x_min: float = param(0.0, unit="µm", doc="position of the wall (of the box's left "
+                                            "side for boundary.kind = 'periodic_box')")
+    width: float = param(0.0, unit="µm", min=0.0,
+                         doc="periodic box: its width L_x (periodic in x); 0 = from the "
+                             "initial sheet. Required for kind = 'file' in a box; must stay 0 "
+                             "for 'hexagonal', whose columns fix it. Unused by the strip")
 
 
 @attrs.frozen
 class BoundaryConfig:
+    kind: str = param("strip", choices=("strip", "periodic_box"),
+                      doc="strip: periodic in y, a wall at domain.x_min, a free front closed "
+                          "by ghosts; periodic_box: periodic in x and y, no wall, no ghosts "
+                          "(the alpha-shape and ghost settings below are unused)")
     alpha_radius: float = param(12.0, unit="µm", min=0.0, strict_min=True,
                                 doc="alpha shape: Delaunay triangles with a larger "
                                     "circumradius are outside the tissue")
