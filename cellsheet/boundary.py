@@ -177,7 +177,7 @@ class PeriodicBox:
     # never the kept mesh of the strip (``MeshTracker``): the box is triangulated every step
     tessellation = "rebuild"
     # the image band, in mean cell spacings √(L_x L_y / N); widened when a cell reaches further
-    MARGIN_SPACINGS = 4.0
+    MARGIN_SPACINGS = 3.0
 
     @property
     def margin(self) -> float:
