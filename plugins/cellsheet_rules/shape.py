@@ -40,7 +40,7 @@ class ShapeEnergy(Rule):
                           source="chosen: K_A A0 = K_P, the SPV model's usual r = 1 "
                                  "(see docs/shape_energy.md)")
         A0: float = param(7.1, unit="µm²", min=0.0, strict_min=True, doc="target area A0",
-                          source="chosen: the initial mean area (see docs/parameters.md)")
+                          source="chosen: the initial mean area (see docs/shape_energy.md)")
         KP: float = param(7.1, unit="1/hr²", min=0.0, doc="perimeter stiffness K_P",
                           source="chosen: K_P = K_A A0 (see docs/shape_energy.md)")
         p0: float = param(3.8, min=0.0, doc="target shape index p0 = P0/√A0 (sets P0)",
