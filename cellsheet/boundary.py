@@ -20,6 +20,7 @@ from .geometry.ghost_kernels import (alpha_boundary, corner_arcs, edge_ghosts, k
                                      wrap_y)
 from .geometry.seam_kernels import periodic_images
 from .geometry.tracking import anchors_and_frame
+from .initial import box_width
 from .geometry.triangulation import delaunay_adjacency
 
 
@@ -151,17 +152,6 @@ class Boundary:
 
 
 # -- the periodic box ----------------------------------------------------------------------------
-def box_width(scene) -> float:
-    """The width of the periodic box a scene describes: ``domain.width``, or for a hexagonal
-    sheet the width of its ``initial.columns`` (an even number, so the lattice closes on
-    itself)."""
-    from .initial import hexagonal_width  # initial imports limits, which imports nothing here
-
-    if scene.initial.kind == "hexagonal":
-        return hexagonal_width(scene.initial.columns, scene.initial.mean_area)
-    return float(scene.domain.width)
-
-
 @attrs.define
 class PeriodicBox:
     """A box [x_min, x_min + width) x [0, height), periodic in x and in y: no wall, no free

@@ -34,12 +34,19 @@ def hexagonal_width(columns: int, mean_area: float) -> float:
     return float(columns * np.sqrt(2.0 * mean_area / np.sqrt(3.0)) * np.sqrt(3.0) / 2.0)
 
 
+def box_width(scene) -> float:
+    """The width of the periodic box a scene describes: ``domain.width``, or for a hexagonal
+    sheet the width of its ``initial.columns`` (an even number, so the lattice closes on
+    itself)."""
+    if scene.initial.kind == "hexagonal":
+        return hexagonal_width(scene.initial.columns, scene.initial.mean_area)
+    return float(scene.domain.width)
+
+
 def _box_positions(scene, rng: np.random.Generator) -> tuple[np.ndarray, float]:
     """The initial cells of a periodic box (``boundary.kind = "periodic_box"``): a hexagonal
     sheet that closes on itself in x and y, or positions from a file or a run, brought into
     the box."""
-    from .boundary import box_width
-
     ini, dom = scene.initial, scene.domain
     if ini.kind == "hexagonal":
         if ini.columns % 2:

@@ -294,3 +294,26 @@ def test_box_with_odd_columns_is_one_clear_error():
     with pytest.raises(CellsheetError, match="even number of columns") as err:
         Simulation(make_scene(BOX_RULES, columns=5, rows=6, boundary={"kind": "periodic_box"}))
     assert err.value.key == "initial.columns"
+
+
+def test_rigidity_knee_fit_finds_the_hinge():
+    """The knee that docs/shape_energy.md reports: the least-squares hinge recovers a known
+    one, and the example scene of the study loads and runs."""
+    import importlib.util
+    from pathlib import Path
+
+    import cellsheet
+
+    root = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location("shape_rigidity",
+                                                  root / "benchmarks" / "shape_rigidity.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    p0 = np.array([3.5, 3.6, 3.7, 3.75, 3.8, 3.85, 3.9, 4.0, 4.1])
+    noise = 0.004 * np.sin(7.0 * p0)
+    k, a, s = mod.knee(p0, np.maximum(p0, 3.78) + noise)
+    assert abs(k - 3.78) < 0.02 and abs(a - 3.78) < 0.01 and abs(s - 1.0) < 0.05
+    k, _, _ = mod.knee(p0, np.maximum(p0, 3.95) + noise)
+    assert abs(k - 3.95) < 0.02
+    r = mod.run_one(root / "examples" / "shape" / "periodic_box.toml", [], 100, 1)
+    assert r["steps"] == 100 and r["cells"] == 100 and 3.5 < r["q"] < 5.0

@@ -15,16 +15,19 @@ from functools import cached_property
 
 import numpy as np
 
-from ..boundary import Boundary
+from ..boundary import Boundary, PeriodicBox
 from ..geometry import Geometry
 from . import observables as obs
 
 
-def run_boundary(run) -> Boundary:
-    """The Boundary of the run stored in ``run`` (a ``RunFile``)."""
+def run_boundary(run) -> "Boundary | PeriodicBox":
+    """The Boundary (or periodic box) of the run stored in ``run`` (a ``RunFile``)."""
     scene = tomllib.loads(run.scene)
     b = scene.get("boundary", {})
     attrs = run.h5.attrs
+    if b.get("kind") == "periodic_box":
+        return PeriodicBox(height=float(attrs["height"]), width=float(attrs["width"]),
+                           x_min=float(attrs["x_min"]), backend=b.get("triangulator", "auto"))
     kw = {k: b[k] for k in ("alpha_radius", "r_offset", "ghost_spacing", "wall_zone") if k in b}
     if "triangulator" in b:
         kw["backend"] = b["triangulator"]
