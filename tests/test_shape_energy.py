@@ -229,11 +229,14 @@ def test_box_tessellation_is_the_periodic_voronoi_diagram(config):
 
 
 def test_box_widens_its_image_band_for_long_cells():
-    """Four cells in a wide box: their polygons reach across half the box, beyond the first
-    image band, and the tessellation is still the periodic one."""
-    box = PeriodicBox(height=6.0, width=30.0)
-    pts = np.array([[1.0, 1.0], [8.0, 4.0], [16.0, 2.0], [24.0, 5.0]])
+    """Four cells in a long box, one of them alone over half of it: its polygon reaches
+    beyond the first image band (twice its furthest vertex exceeds the band), and the
+    tessellation is still the periodic one."""
+    box = PeriodicBox(height=2.0, width=40.0)
+    pts = np.array([[0.5, 0.5], [2.5, 1.5], [4.5, 0.7], [25.0, 1.0]])
     geo = Geometry(pts, box)
+    first_band = box.MARGIN_SPACINGS * np.sqrt(box.width * box.height / len(pts))
+    assert 2.0 * geo.vertices.distance.max() > first_band
     np.testing.assert_allclose(geo.areas, tiled_voronoi_areas(pts, box), rtol=1e-9)
 
 
