@@ -3,19 +3,22 @@ cells' mean-squared displacement by distance from the front, for the reference s
 shape energy (examples/shape/hexanematic_shape.toml) at several p0 and two motilities, and
 without it (docs/shape_energy.md).
 
-    python benchmarks/shape_sheet.py [--p0 3.7 3.9 4.1] [--kappa 1.05 2.1] [--steps 3000]
-        [--seed 1] [--out docs/img/shape_sheet.png] [--csv docs/data/shape_sheet.csv]
+    python benchmarks/shape_sheet.py [--p0 3.7 3.9 4.1] [--kappa 0.5 1.05 2.1] [--steps 3000]
+        [--seed 1] [--set KEY=VALUE] [--out docs/img/shape_sheet.png]
+        [--csv docs/data/shape_sheet.csv]
 
 Each run stores every cell's id, position and shape index once an hour (100 steps). Then:
 
 - q(d): the mean of P/√A over the cells whose polygon is made of cells alone (no ghost
   neighbour: the front row's polygon is the boundary construction's), in bins of distance
-  d = x_front − x from the front (x_front: the largest x of that frame), over the last third
-  of the run;
-- MSD(d): over lags of ``--lag`` hours starting in the last half of the run, the variance of
-  the cells' displacements in each bin of their starting d (the displacement minus the bin's
-  mean: the sheet's outward flow removed, what is left is rearrangement), y unwrapped across
-  the seam, daughters followed from their birth.
+  d = x_front − x from the front (x_front: the 99th percentile of x in that frame, so that a
+  cell or two ahead of the sheet do not move it), over the last third of the run;
+- MSD(d): over lags of ``--lag`` hours starting in the last half of the run, the mean
+  squared cage-relative displacement of the cells in each bin of their starting d: each
+  cell's displacement minus the mean displacement of its Voronoi neighbours at the start of
+  the lag (the sheet's flow, its swirls and its expansion, removed: what is left is the cell
+  leaving its cage, the rearrangement that a fluid has and a solid has not), y unwrapped
+  across the seam, daughters followed from their birth.
 """
 
 from __future__ import annotations
@@ -64,8 +67,10 @@ def run_one(scene_path, overrides, steps: int, seed: int) -> dict:
             last[i] = pos[r]
             un[r] = unwrapped[i]
         q = g.perimeters / np.sqrt(g.areas)
+        nb = g.neighbours
         frames.append({"ids": ids, "x": pos[:, 0], "un": un, "q": q,
-                       "closed": ~g.ghost_contact})
+                       "closed": ~g.ghost_contact, "nb": (nb.i.copy(), nb.j.copy()),
+                       "front": float(np.percentile(pos[:, 0], 99.0))})
     return {"frames": frames, "cells": len(sim.tissue), "seconds": time.perf_counter() - start}
 
 
@@ -73,7 +78,7 @@ def q_profile(frames):
     """(mean q per bin, count per bin) over the last third of the frames."""
     s, c = np.zeros(len(BINS) - 1), np.zeros(len(BINS) - 1)
     for f in frames[-(len(frames) // 3):]:
-        d = f["x"].max() - f["x"]
+        d = f["front"] - f["x"]
         keep = f["closed"]
         b = np.digitize(d[keep], BINS) - 1
         ok = (b >= 0) & (b < len(s))
@@ -84,20 +89,28 @@ def q_profile(frames):
 
 
 def msd_profile(frames, lag: int):
-    """(displacement variance per bin of the starting d, count per bin)."""
+    """(mean squared cage-relative displacement per bin of the starting d, count per bin)."""
     s, c = np.zeros(len(BINS) - 1), np.zeros(len(BINS) - 1)
     for a in range(len(frames) // 2, len(frames) - lag):
         f0, f1 = frames[a], frames[a + lag]
-        common, i0, i1 = np.intersect1d(f0["ids"], f1["ids"], return_indices=True)
-        disp = f1["un"][i1] - f0["un"][i0]
-        d = (f0["x"].max() - f0["x"])[i0]
+        n0 = len(f0["ids"])
+        _, i0, i1 = np.intersect1d(f0["ids"], f1["ids"], return_indices=True)
+        disp = np.full((n0, 2), np.nan)  # by row of frame a; NaN: gone by a + lag
+        disp[i0] = f1["un"][i1] - f0["un"][i0]
+        i, j = f0["nb"]
+        ok = ~np.isnan(disp[j, 0])
+        cnt = np.bincount(i[ok], minlength=n0)
+        mean = np.column_stack([np.bincount(i[ok], weights=disp[j[ok], k], minlength=n0)
+                                for k in (0, 1)])
+        with np.errstate(invalid="ignore", divide="ignore"):
+            rel = disp - mean / cnt[:, None]
+        good = ~np.isnan(rel[:, 0]) & (cnt >= 3)
+        d = (f0["front"] - f0["x"])[good]
         b = np.digitize(d, BINS) - 1
-        for k in range(len(s)):
-            sel = b == k
-            if sel.sum() >= 5:
-                dd = disp[sel] - disp[sel].mean(axis=0)
-                s[k] += np.sum(dd**2)
-                c[k] += sel.sum()
+        inside = (b >= 0) & (b < len(s))
+        s += np.bincount(b[inside], weights=np.sum(rel[good][inside] ** 2, axis=1),
+                         minlength=len(s))
+        c += np.bincount(b[inside], minlength=len(s))
     with np.errstate(invalid="ignore"):
         return s / c, c
 
@@ -106,10 +119,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scene", default=str(SCENE))
     ap.add_argument("--p0", type=float, nargs="+", default=[3.7, 3.9, 4.1])
-    ap.add_argument("--kappa", type=float, nargs="+", default=[1.05, 2.1])
+    ap.add_argument("--kappa", type=float, nargs="+", default=[0.5, 1.05, 2.1])
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--lag", type=int, default=5, help="hours")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="any scene value, for every run")
     ap.add_argument("--out", default=str(ROOT / "docs" / "img" / "shape_sheet.png"))
     ap.add_argument("--csv", default=str(ROOT / "docs" / "data" / "shape_sheet.csv"))
     args = ap.parse_args()
@@ -117,7 +132,7 @@ def main() -> None:
     runs = []
     for kappa in args.kappa:
         for p0 in [None, *args.p0]:
-            over = [f"rules.propulsion.kappa={kappa}"]
+            over = [*args.set, f"rules.propulsion.kappa={kappa}"]
             over.append("rules.shape_energy.enabled=false" if p0 is None
                         else f"rules.shape_energy.p0={p0}")
             r = run_one(args.scene, over, args.steps, args.seed)
@@ -131,7 +146,7 @@ def main() -> None:
 
     mid = 0.5 * (BINS[1:] + BINS[:-1])
     print("\n| κ | p0 | q, front 0–10 µm | q, bulk ≥ 40 µm | MSD front (µm²) | "
-          "MSD bulk (µm²) | bulk solid-like (q < 3.81)? |")
+          "MSD bulk (µm²) | bulk q < 3.81? |")
     print("|---:|---:|---:|---:|---:|---:|---|")
     for r in runs:
         ok = r["qn"] > 20
@@ -185,7 +200,7 @@ def figure(runs, mid, args, path: Path) -> None:
         ax_q.text(mid[-1], P0_STAR, " 3.81", va="bottom", ha="right", fontsize=8)
         ax_q.set_title(f"κ = {kappa:g} /hr")
         ax_q.set_ylabel("shape index q = P/√A")
-        ax_m.set_ylabel(f"MSD over {args.lag} hr, flow removed (µm²)")
+        ax_m.set_ylabel(f"cage-relative MSD over {args.lag} hr (µm²)")
         ax_m.set_xlabel("distance from the front d (µm)")
         ax_q.legend(fontsize=8)
     fig.tight_layout()
