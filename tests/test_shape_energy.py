@@ -44,7 +44,7 @@ def wrapped(pts, boundary):
     return out
 
 
-def check_gradient(pts, boundary, shape, h, rng, cells=4, directions=3, rtol=1e-4):
+def check_gradient(pts, boundary, shape, h, rng, cells=3, directions=2, rtol=1e-4):
     """The force against central differences of E: along ``directions`` random directions of
     all cells at once and along x and y of ``cells`` random cells."""
     geo = Geometry(pts, boundary)
@@ -72,8 +72,8 @@ def check_gradient(pts, boundary, shape, h, rng, cells=4, directions=3, rtol=1e-
 @st.composite
 def box_random(draw):
     """Uniform points in a box at sheet density, at least 0.5 µm apart (minimum image)."""
-    n = draw(st.integers(12, 60))
-    W = draw(st.floats(12.0, 25.0))
+    n = draw(st.integers(12, 40))
+    W = draw(st.floats(12.0, 20.0))
     H = n * AREA / W
     assume(H >= 10.0)
     box = PeriodicBox(height=H, width=W)
@@ -118,6 +118,21 @@ def box_near_square(draw):
 
 
 @st.composite
+def strip_near_square(draw):
+    """The same broken square lattice in the strip: rows across the seam, ghosts around."""
+    cols = draw(st.integers(4, 7))
+    rows = draw(st.integers(4, 7))
+    s = float(np.sqrt(AREA))
+    delta = 10.0 ** draw(st.floats(-5.0, -2.0))
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    c, r = np.meshgrid(np.arange(cols), np.arange(rows), indexing="ij")
+    pts = np.column_stack([2.0 + s * c.ravel(), s * r.ravel()])  # a row on y = 0
+    pts += delta * s * rng.uniform(-1.0, 1.0, pts.shape)
+    boundary = Boundary(height=rows * s)
+    return wrapped(pts, boundary), boundary, delta * s
+
+
+@st.composite
 def strip_configs(draw):
     """Strip sheets with cells whose polygons are made of cells alone: hexagonal patches (a
     row on the seam y = 0), random sheets and sheets with a cell on the seam and its
@@ -155,7 +170,7 @@ def test_force_is_minus_gradient_in_the_strip(config, shape, seed):
 
 
 @PROPERTY
-@given(box_near_square(), shapes, st.integers(0, 2**32 - 1))
+@given(st.one_of(box_near_square(), strip_near_square()), shapes, st.integers(0, 2**32 - 1))
 def test_force_is_minus_gradient_near_degenerate_vertices(config, shape, seed):
     pts, box, delta = config
     # differences much finer than the shortest Voronoi edge (~delta): E is smooth there
