@@ -52,17 +52,52 @@ def strip_axes(ax, *, height: float, x_min: float, x_max: float, wall: bool = Tr
         ax.axvline(x_min, color="0.3", lw=1.0)
 
 
+def periodic_in_x(polygons, values, x_min: float, width: float):
+    """Polygons (and values) with every cell that crosses a side of the periodic box
+    [x_min, x_min + width) repeated at the other side."""
+    polys, vals = [], []
+    for poly, v in zip(polygons, values):
+        polys.append(poly)
+        vals.append(v)
+        if poly[:, 0].min() < x_min:
+            polys.append(poly + (width, 0.0))
+            vals.append(v)
+        if poly[:, 0].max() > x_min + width:
+            polys.append(poly - (width, 0.0))
+            vals.append(v)
+    return polys, vals
+
+
 def tessellation_png(polygons, values, path, *, height: float, title: str = "",
                      label: str = "area (µm²)", cmap: str = "viridis", vmax=None,
-                     x_min: float = 0.0) -> Path:
+                     x_min: float = 0.0, width: float = 0.0) -> Path:
     """Draw cell polygons coloured by ``values``; cells crossing the seam are drawn at both
-    ends of the strip so the picture is periodic."""
+    ends of the strip so the picture is periodic. ``width`` > 0: the periodic box
+    [x_min, x_min + width) x [0, height), periodic in x too, without a wall."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     polygons = list(polygons)
+    if width > 0.0:
+        polygons, values = periodic_in_x(polygons, list(values), x_min, width)
+        fig, ax = plt.subplots(figsize=(8.0, max(3.0, min(12.0, 8.0 * height / width)) + 0.6),
+                               dpi=110)
+        pc = add_tessellation(ax, polygons, values, height=height, cmap=cmap)
+        if vmax is not None:
+            pc.set_clim(0, vmax)
+        strip_axes(ax, height=height, x_min=x_min, x_max=x_min + width, wall=False)
+        ax.set_xlim(x_min, x_min + width)
+        if title:
+            ax.set_title(title)
+        fig.colorbar(pc, ax=ax, label=label, shrink=0.8)
+        fig.tight_layout()
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path)
+        plt.close(fig)
+        return path
     xs = np.concatenate([p[:, 0] for p in polygons]) if polygons else np.array([0.0, 1.0])
     width = float(xs.max() - min(xs.min(), x_min))
     fig_w = 10.0
@@ -89,4 +124,5 @@ def simulation_png(sim, path) -> Path:
     poly = geo.polygons
     return tessellation_png([poly[k] for k in range(len(sim.tissue))], geo.areas, path,
                             height=sim.boundary.height, x_min=sim.boundary.x_min,
+                            width=getattr(sim.boundary, "width", 0.0),
                             title=f"t = {sim.time:.1f} hr, {len(sim.tissue)} cells")

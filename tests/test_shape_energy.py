@@ -335,3 +335,25 @@ def test_rigidity_knee_fit_finds_the_hinge():
     assert abs(k - 3.95) < 0.02
     r = mod.run_one(root / "examples" / "shape" / "periodic_box.toml", [], 100, 1)
     assert r["steps"] == 100 and r["cells"] == 100 and 3.5 < r["q"] < 5.0
+
+
+def test_box_output_reads_back_as_a_box_and_draws_periodic(tmp_path):
+    """The output file of a box run stores its width; the analysis rebuilds a PeriodicBox
+    whose geometry of the last frame tiles the box; the figure is drawn without error."""
+    from cellsheet import FrameWriter
+    from cellsheet.analysis.snapshot import load_snapshot, run_boundary
+    from cellsheet.io.hdf5 import open_run
+    from cellsheet.plotting import simulation_png
+
+    path = tmp_path / "box.h5"
+    writer = FrameWriter(path, 10)
+    with Simulation(box_scene(), observers=[writer]) as sim:
+        sim.run(20)
+        simulation_png(sim, tmp_path / "box.png")
+        width, height = sim.boundary.width, sim.boundary.height
+    run = open_run(path)
+    b = run_boundary(run)
+    assert isinstance(b, PeriodicBox) and (b.width, b.height) == (width, height)
+    snap = load_snapshot(run, -1, b)
+    assert snap.geometry.areas.sum() == pytest.approx(width * height, rel=1e-12)
+    assert (tmp_path / "box.png").stat().st_size > 0
