@@ -144,13 +144,13 @@ def main() -> None:
     k, a, s = knee(p0, q)
     print(f"\nknee of q̄(p0): {k:.3f} (hinge fit: plateau {a:.3f}, slope {s:.3f} above it); "
           f"Bi et al. 2016: 3.81\n")
-    print("| p0 | q̄ (cellsheet) | q̄ (Bi et al. 2016: max(p0, 3.81)) | D_eff/D0 (cellsheet) "
-          "| Bi et al. 2016 |")
-    print("|---:|---:|---:|---:|---|")
+    print("| p0 | q̄ (cellsheet) | q̄ (Bi et al. 2016: ≈ 3.81 below p0*, ≈ p0 above) | "
+          f"MSD({rows[0]['lag_hr']:g} hr) (µm²) | D_eff/D0 (cellsheet) | Bi et al. 2016 |")
+    print("|---:|---:|---:|---:|---:|---|")
     for r in rows:
         ref = "solid: D_eff/D0 ≈ 0" if r["p0"] < P0_STAR else "fluid: D_eff/D0 > 0"
         print(f"| {r['p0']:.2f} | {r['q']:.3f} | {max(r['p0'], P0_STAR):.2f} | "
-              f"{r['D'] / D0:.3g} | {ref} |")
+              f"{r['msd']:.3g} | {r['D'] / D0:.3g} | {ref} |")
     path = Path(args.csv)
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "w", newline="") as f:
