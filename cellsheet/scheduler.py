@@ -454,13 +454,7 @@ class Simulation:
         A rejected attempt leaves the tissue as it was."""
         tissue, profile = self.tissue, self.profile
         clock = _time.perf_counter
-        geo = self.geometry
-        self._compute(geo, self._step_needs, "geometry")
-        self._sync_area(geo)
-        t1 = clock()
-        dv, dm = self._drifts(geo)
-        t2 = clock()
-        profile["drifts"] += t2 - t1
+        geo, dv, dm, t2 = self._phases_1_2()
         saved = tissue.snapshot()
         self._error = None
         before, t5 = self._update(dv, dm, h, t0, t2)
@@ -506,15 +500,7 @@ class Simulation:
         tissue, profile = self.tissue, self.profile
         clock = _time.perf_counter
         self._substeps += 1
-        geo = self.geometry
-        self._compute(geo, self._step_needs, "geometry")
-        self._sync_area(geo)
-
-        t1 = clock()
-        dv, dm = self._drifts(geo)
-        t2 = clock()
-        profile["drifts"] += t2 - t1
-
+        geo, dv, dm, t2 = self._phases_1_2()
         adaptive = self.scene.run.adaptive and depth < self.scene.run.max_halvings
         saved = tissue.snapshot() if adaptive else None
         before, t5 = self._update(dv, dm, dt, t0, t2)
@@ -536,6 +522,19 @@ class Simulation:
         if adaptive or depth:
             self.noise.accept(t0 + dt)
         profile["wrap+guard"] += clock() - t5
+
+    def _phases_1_2(self):
+        """Geometry (the products the step's drifts need, areas synced) and the summed
+        drifts: (geometry, dv, dm, the clock after the drifts)."""
+        clock = _time.perf_counter
+        geo = self.geometry
+        self._compute(geo, self._step_needs, "geometry")
+        self._sync_area(geo)
+        t1 = clock()
+        dv, dm = self._drifts(geo)
+        t2 = clock()
+        self.profile["drifts"] += t2 - t1
+        return geo, dv, dm, t2
 
     def _update(self, dv, dm, dt: float, t0: float, t2: float):
         """Phases 3-6 but the guard: integrate, advance, constrain (each timed from ``t2``
