@@ -43,6 +43,31 @@ def box_width(scene) -> float:
     return float(scene.domain.width)
 
 
+def _given_positions(scene) -> tuple[np.ndarray, float]:
+    """Positions and height of ``initial.kind = "run"`` (a frame of a run) or ``"file"``."""
+    ini, dom = scene.initial, scene.domain
+    if ini.kind == "run":
+        start = read_run_start(scene)
+        return np.array(start.columns["position"], dtype=np.float64), start.height
+    if not ini.file:
+        raise InitialConditionError("kind = 'file' needs initial.file", key="initial.file")
+    path = Path(ini.file)
+    if not path.is_absolute():
+        path = Path(scene.base_dir) / path
+    pts = read_positions(path)
+    if dom.height <= 0:
+        raise InitialConditionError("positions from a file need domain.height > 0",
+                                    key="domain.height")
+    return pts, dom.height
+
+
+def _check_finite(pts: np.ndarray) -> None:
+    bad = ~np.isfinite(pts).all(axis=1)
+    if bad.any():
+        raise InitialConditionError(f"initial position {int(np.flatnonzero(bad)[0])} is not "
+                                    "finite", key="initial")
+
+
 def _box_positions(scene, rng: np.random.Generator) -> tuple[np.ndarray, float]:
     """The initial cells of a periodic box (``boundary.kind = "periodic_box"``): a hexagonal
     sheet that closes on itself in x and y, or positions from a file or a run, brought into
@@ -65,25 +90,8 @@ def _box_positions(scene, rng: np.random.Generator) -> tuple[np.ndarray, float]:
         if dom.width <= 0:
             raise InitialConditionError(f"initial.kind = '{ini.kind}' in a periodic box needs "
                                         "domain.width > 0", key="domain.width")
-        if ini.kind == "run":
-            start = read_run_start(scene)
-            pts, height = np.array(start.columns["position"], dtype=np.float64), start.height
-        else:
-            if not ini.file:
-                raise InitialConditionError("kind = 'file' needs initial.file",
-                                            key="initial.file")
-            path = Path(ini.file)
-            if not path.is_absolute():
-                path = Path(scene.base_dir) / path
-            pts = read_positions(path)
-            if dom.height <= 0:
-                raise InitialConditionError("positions from a file need domain.height > 0",
-                                            key="domain.height")
-            height = dom.height
-    bad = ~np.isfinite(pts).all(axis=1)
-    if bad.any():
-        raise InitialConditionError(f"initial position {int(np.flatnonzero(bad)[0])} is not "
-                                    "finite", key="initial")
+        pts, height = _given_positions(scene)
+    _check_finite(pts)
     width = box_width(scene)
     pts = np.array(pts, dtype=np.float64)
     pts[:, 0] = dom.x_min + np.mod(pts[:, 0] - dom.x_min, width)
@@ -112,24 +120,9 @@ def initial_positions(scene, rng: np.random.Generator) -> tuple[np.ndarray, floa
                 f"domain.height = {dom.height:g} does not fit the hexagonal sheet, whose "
                 f"{ini.rows} rows make the strip {height:g} µm high; leave domain.height at "
                 f"0 or change initial.rows", key="domain.height")
-    elif ini.kind == "run":
-        start = read_run_start(scene)
-        pts, height = start.columns["position"], start.height
     else:
-        if not ini.file:
-            raise InitialConditionError("kind = 'file' needs initial.file", key="initial.file")
-        path = Path(ini.file)
-        if not path.is_absolute():
-            path = Path(scene.base_dir) / path
-        pts = read_positions(path)
-        if dom.height <= 0:
-            raise InitialConditionError("positions from a file need domain.height > 0",
-                                        key="domain.height")
-        height = dom.height
-    bad = ~np.isfinite(pts).all(axis=1)
-    if bad.any():
-        raise InitialConditionError(f"initial position {int(np.flatnonzero(bad)[0])} is not "
-                                    "finite", key="initial")
+        pts, height = _given_positions(scene)
+    _check_finite(pts)
     # a run's cells may sit a little behind its soft wall; positions given by hand may not
     behind = pts[:, 0] < dom.x_min if ini.kind != "run" else np.zeros(len(pts), bool)
     if behind.any():
