@@ -80,34 +80,23 @@ def tessellation_png(polygons, values, path, *, height: float, title: str = "",
     import matplotlib.pyplot as plt
 
     polygons = list(polygons)
-    if width > 0.0:
+    box = width > 0.0
+    if box:
         polygons, values = periodic_in_x(polygons, list(values), x_min, width)
-        fig, ax = plt.subplots(figsize=(8.0, max(3.0, min(12.0, 8.0 * height / width)) + 0.6),
-                               dpi=110)
-        pc = add_tessellation(ax, polygons, values, height=height, cmap=cmap)
-        if vmax is not None:
-            pc.set_clim(0, vmax)
-        strip_axes(ax, height=height, x_min=x_min, x_max=x_min + width, wall=False)
-        ax.set_xlim(x_min, x_min + width)
-        if title:
-            ax.set_title(title)
-        fig.colorbar(pc, ax=ax, label=label, shrink=0.8)
-        fig.tight_layout()
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path)
-        plt.close(fig)
-        return path
-    xs = np.concatenate([p[:, 0] for p in polygons]) if polygons else np.array([0.0, 1.0])
-    width = float(xs.max() - min(xs.min(), x_min))
-    fig_w = 10.0
-    fig_h = max(3.0, min(12.0, fig_w * height / max(width, 1e-9))) + 0.6
+        fig_w, lo, hi = 8.0, x_min, x_min + width
+    else:
+        xs = np.concatenate([p[:, 0] for p in polygons]) if polygons else np.array([0.0, 1.0])
+        fig_w, lo, hi = 10.0, min(xs.min(), x_min), float(xs.max())
+    fig_h = max(3.0, min(12.0, fig_w * height / max(hi - lo, 1e-9))) + 0.6
     fig, ax = plt.subplots(figsize=(fig_w, fig_h), dpi=110)
     pc = add_tessellation(ax, polygons, values, height=height, cmap=cmap)
     if vmax is not None:
         pc.set_clim(0, vmax)
-    strip_axes(ax, height=height, x_min=min(xs.min(), x_min), x_max=xs.max(), wall=False)
-    ax.axvline(x_min, color="0.3", lw=1.0)  # the wall
+    strip_axes(ax, height=height, x_min=lo, x_max=hi, wall=False)
+    if box:
+        ax.set_xlim(lo, hi)
+    else:
+        ax.axvline(x_min, color="0.3", lw=1.0)  # the wall
     if title:
         ax.set_title(title)
     fig.colorbar(pc, ax=ax, label=label, shrink=0.8)
