@@ -145,7 +145,8 @@ class Simulation:
         if not getattr(plugin, "error_estimate", False):
             name = self.pm.get_name(plugin) if plugin is not None else "none"
             raise SceneError(f"adaptive steps need an integrator that estimates its local "
-                             f"error; {name} does not (use stochastic_heun)",
+                             f"error; {name} does not (use semi_implicit_euler or "
+                             f"stochastic_heun)",
                              key="run.tolerance")
         if run.adaptive:
             raise SceneError("run.adaptive (halving on the guard) and run.tolerance (steps "
@@ -361,6 +362,10 @@ class Simulation:
         self._substeps = 0
         self._substep(self.dt, 0, self.step_index * self.dt)
         self.step_index += 1
+        self._after_step()
+
+    def _after_step(self) -> None:
+        """Phases 7 and 8 on the new state: division, the events, the observers."""
         if self.dividing:
             self._timed(self._divide, "division")
         if self.plan.removing or self.plan.marking:
@@ -443,11 +448,7 @@ class Simulation:
         st["dt"].append(h)
         st["error"].append(err)
         st["rejected"].append(rejected)
-        if self.dividing:
-            self._timed(self._divide, "division")
-        if self.plan.removing or self.plan.marking:
-            self._timed(self._events, "events")
-        self._observe()
+        self._after_step()
 
     def _attempt(self, h: float, t0: float):
         """One attempted step of ``h`` from ``t0``: (scaled error, the guard's error or None).
@@ -471,10 +472,7 @@ class Simulation:
         except NumericalInstabilityError as exc:
             guard = exc
         if guard is not None or not err <= 1.0:
-            for name, col in saved.items():
-                tissue[name] = col
-            tissue.touch()
-            self._geometry, self._geometry_version = geo, tissue.version
+            self._undo(saved, geo)
         profile["wrap+guard"] += clock() - t5
         return err, guard
 
@@ -509,10 +507,7 @@ class Simulation:
         except NumericalInstabilityError as exc:
             if not adaptive or self._substeps + 2 > MAX_SUBSTEPS:
                 raise self._unstable(exc, dt, depth) from None
-            for name, col in saved.items():
-                tissue[name] = col
-            tissue.touch()
-            self._geometry, self._geometry_version = geo, tissue.version
+            self._undo(saved, geo)
             profile["wrap+guard"] += clock() - t5
             self.substeps_taken += 1
             self.noise.reject()  # the halves bridge what the whole step drew
@@ -522,6 +517,15 @@ class Simulation:
         if adaptive or depth:
             self.noise.accept(t0 + dt)
         profile["wrap+guard"] += clock() - t5
+
+    def _undo(self, saved: dict, geo: Geometry) -> None:
+        """Put back the state of ``saved`` (a snapshot from before phase 3) and its
+        geometry ``geo``: an attempt or substep is undone."""
+        tissue = self.tissue
+        for name, col in saved.items():
+            tissue[name] = col
+        tissue.touch()
+        self._geometry, self._geometry_version = geo, tissue.version
 
     def _phases_1_2(self):
         """Geometry (the products the step's drifts need, areas synced) and the summed
