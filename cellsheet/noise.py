@@ -171,7 +171,7 @@ class NoisePaths:
             pend = self._pending.get(key)
             if keep and self._relative.get(key) and pend is not None:
                 for k in keep:  # increments from the new accepted time
-                    hit, vals = _Knot(t, pend.ids, pend.values).lookup(k.ids)
+                    hit, vals = pend.lookup(k.ids)
                     k.values = k.values - np.where(hit[:, None], vals, 0.0)
             if keep:
                 self._knots[key] = keep
