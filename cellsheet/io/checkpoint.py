@@ -252,9 +252,9 @@ class Checkpointer(Rule):
 
     def write(self, sim) -> None:
         if self.writer.file is not None:
-            self.writer.flush_events()  # the file holds every event up to this checkpoint
+            # the events and accepted steps up to the checkpoint are in the file before it
+            self.writer.write_pending(sim)
             self.writer.ensure_space(spare_slot_bytes(self.writer.file, sim), sim.step_index)
-            self.writer.write_steps(sim)  # the steps up to the checkpoint are on disk first
             self.writer.guarded(write_checkpoint, self.writer.file, sim)
 
     @hookimpl(trylast=True)  # after the frame of the same step is written

@@ -214,10 +214,12 @@ class FrameWriter(Rule):
             f["cells/" + name].resize(rows, axis=0)
         if "events" not in f:  # a file written before the event log: it starts here
             _create_events(f)
-        if after_time is not None and "events/time" in f:  # an adaptive run: by time
-            kept = int(np.searchsorted(f["events/time"][:], float(after_time) * (1 + 1e-12),
-                                       side="right"))
-        else:
+        # events and accepted steps after the checkpoint are taken again: those up to its
+        # time are kept (an adaptive run's checkpoint may lie between two ticks)
+        end = step * float(f.attrs["dt"]) if after_time is None else float(after_time)
+        if "events/time" in f:
+            kept = _rows_until(f["events/time"], end)
+        else:  # a file written before events had a time
             kept = int(np.searchsorted(f["events/step"][:], step, side="right"))
         for name in EVENT_FIELDS:
             if "events/" + name in f:
@@ -227,10 +229,8 @@ class FrameWriter(Rule):
             f["frames/vertex_offset"].resize(k, axis=0)
             f["cells/vertex_count"].resize(rows, axis=0)
             f["vertices"].resize(v0, axis=0)
-        if "steps" in f:  # steps after the checkpoint are taken again
-            t = f["steps/time"][:]
-            end = step * float(f.attrs["dt"]) if after_time is None else float(after_time)
-            keep = int(np.searchsorted(t, end * (1 + 1e-12), side="right"))
+        if "steps" in f:
+            keep = _rows_until(f["steps/time"], end)
             for name in STEP_FIELDS:
                 f["steps/" + name].resize(keep, axis=0)
         if scene_text is not None:
@@ -353,8 +353,15 @@ class FrameWriter(Rule):
             self._append(f["steps/" + name], stats[name][k:])
         self._stats_written = len(stats["time"])
 
-    def write_steps(self, sim) -> None:
-        self.guarded(self._write_steps, sim)
+    def write_pending(self, sim) -> None:
+        """Write the events and accepted steps not yet in the file (before a checkpoint: a
+        resume from it keeps every one up to its time)."""
+        if self.file is not None:
+            self.guarded(self._write_pending, sim)
+
+    def _write_pending(self, sim) -> None:
+        self._write_events()
+        self._write_steps(sim)
 
     @hookimpl
     def cellsheet_event(self, sim, kind, ids, others):
@@ -376,12 +383,6 @@ class FrameWriter(Rule):
         self._append(f["events/other"], np.concatenate([e[4] for e in self._events]))
         self._events = []
 
-    def flush_events(self) -> None:
-        """Write the pending events now (before a checkpoint: a resume from it keeps every
-        event up to its step)."""
-        if self.file is not None and self._events:
-            self.guarded(self._write_events)
-
     @hookimpl
     def cellsheet_finish(self, sim):
         try:
@@ -397,6 +398,11 @@ class FrameWriter(Rule):
         if f is not None:
             f.flush()
             f.close()
+
+
+def _rows_until(times, end: float) -> int:
+    """How many rows of the increasing ``times`` lie at or before ``end`` (to round-off)."""
+    return int(np.searchsorted(times[:], end * (1 + 1e-12), side="right"))
 
 
 def _create_events(f: h5py.File) -> None:
