@@ -7,7 +7,7 @@ the integrator at the scene's time step, and the boundary settings ``ghost_spaci
 (``boundary.tessellation``) at the scene's time step with the reference integrator
 (``stochastic_heun``, whose own error there is small, so these rows show what the knob
 changes and not the time step's error), and ``tolerance``: adaptive steps (``run.tolerance``,
-``cellsheet.stepping``) with the integrator that estimates its error, on the same axes as the
+``cellsheet.stepping``) with each integrator that estimates its error, on the same axes as the
 fixed steps. Each value is one *setting* (integrator, dt, extra ``--set`` items); a setting that
 two knobs share (Euler at the scene's dt is on the dt curve and on the integrator curve) runs
 once. Every setting is measured twice:
@@ -51,8 +51,8 @@ import numpy as np
 from .errors import NumericalInstabilityError, SceneError
 
 DT_LADDER = (0.04, 0.02, 0.01, 0.005, 0.0025, 0.00125)  # hr, halving
-# run.tolerance (µm; velocities: tolerance / dt), adaptive steps with the first integrator
-# that estimates its error (stochastic_heun)
+# run.tolerance (µm; velocities: tolerance / dt), adaptive steps with each integrator that
+# estimates its error (semi_implicit_euler, stochastic_heun)
 TOLERANCE_LADDER = (0.03, 0.01, 0.003, 0.001)
 DETERMINISTIC_REFINEMENT = 4  # the deterministic reference runs at min(dt) / 4
 DEFAULT_HORIZON = 1.0  # hr

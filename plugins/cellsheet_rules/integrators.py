@@ -93,8 +93,7 @@ class SemiImplicitEuler(Rule):
         if sim.wants_error:
             prev = tissue["drift_prev"]
             known = np.isfinite(prev[:, 0])[:, None]
-            ev = np.where(known, (dv - np.where(known, prev, 0.0)) * (0.5 * dt * dt
-                                                                      / sim.last_dt), 0.0)
+            ev = np.where(known, dv - prev, 0.0) * (0.5 * dt * dt / sim.last_dt)
             sim.report_error(0.5 * dt * dt * dv, ev)
             tissue["drift_prev"] = dv  # undone with the rest of the state if rejected
         v = tissue.velocity
