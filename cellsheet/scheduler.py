@@ -17,7 +17,7 @@ from .geometry import Geometry
 from .geometry.tracking import MeshTracker
 from .geometry import voronoi_kernels as kernels
 from .guard import check_step
-from . import parallel
+from . import heap, parallel
 from .hooks.manager import (available_rules, check_contracts, check_pending, make_manager,
                             providers, register, resolve, rule_origin, rule_version)
 from .initial import initial_positions, restore_initial_state
@@ -78,6 +78,8 @@ class Simulation:
             raise SceneError(f"seed must be in [0, 2^63), got {self.seed}", key="run.seed")
         self.threads = parallel.resolve(getattr(scene.run, "threads", 0))
         parallel.set_threads(self.threads)
+        if getattr(scene.run, "reuse_memory", True):
+            heap.keep_in_heap()  # before the initial sheet's arrays (cellsheet/heap.py)
         root = np.random.SeedSequence(self.seed)
         init_seq, dyn_seq = root.spawn(2)
         self.rng = np.random.default_rng(dyn_seq)
@@ -741,8 +743,7 @@ class Simulation:
             local = np.maximum(geo.areas, 0.0)
             if "neighbours" in geo.__dict__:
                 nb = geo.neighbours
-                start = (kernels.run_starts(nb.i, parallel.CHUNK) if parallel.use(len(local))
-                         else ())
+                start = geo.neighbour_chunks if parallel.use(len(local)) else ()
                 local = (kernels.smallest_around_parallel(local, nb.i, nb.j, start)
                          if len(start) else kernels.smallest_around(local, nb.i, nb.j))
         check_step(self.tissue, before, self.boundary.height, local,

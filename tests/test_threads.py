@@ -18,6 +18,7 @@ from cellsheet import Boundary, parallel
 from cellsheet.errors import SceneError
 from cellsheet.geometry import Geometry, delaunay_kernels, voronoi_kernels
 from cellsheet.geometry.tracking import MeshTracker
+from cellsheet_rules import fused
 from cellsheet_rules import kernels as rule_kernels
 
 from conftest import PROPERTY, lattice, make_scene
@@ -71,6 +72,12 @@ def test_a_run_is_the_same_at_every_thread_count(monkeypatch):
         return real(*args)
 
     monkeypatch.setattr(voronoi_kernels, "voronoi_cells_parallel", counted)
+    fused_calls = []
+    for name in ("velocity_pass_parallel", "motility_pass_parallel"):
+        def fused_counted(*args, _real=getattr(fused, name), _name=name):
+            fused_calls.append(_name)
+            return _real(*args)
+        monkeypatch.setattr(fused, name, fused_counted)
     counts = sorted({1, 2, parallel.available()})
     if parallel.available() < 2:
         pytest.skip("numba offers one thread here")
@@ -84,9 +91,14 @@ def test_a_run_is_the_same_at_every_thread_count(monkeypatch):
                  "rules.area_gate.R_d=3.0", "rules.division_timer.initial_max=0.05",
                  f"run.threads={n}"])
             sim = cellsheet.Simulation(scene)
+            assert set(sim.plan.fused) == {"cellsheet_velocity_drift",
+                                           "cellsheet_motility_drift"}
             calls.clear()
+            fused_calls.clear()
             sim.run(12)
             assert bool(calls) == (n > 1)  # the parallel pass ran exactly when threaded
+            assert set(fused_calls) == ({"velocity_pass_parallel", "motility_pass_parallel"}
+                                        if n > 1 else set())  # and the fused drifts' twins
             assert len(sim.tissue) > 10 * 12  # cells divided (the mesh changed its shape)
             hashes[n] = _state_hash(sim)
     finally:
@@ -298,3 +310,33 @@ def test_ou_noise(seed, n):
     rule_kernels.ou_advance(a, xi, 0.01, 0.1, 1.3)
     rule_kernels.ou_advance_parallel(b, xi, 0.01, 0.1, 1.3)
     np.testing.assert_array_equal(b, a)
+
+
+@PROPERTY
+@given(seed=seeds, n=st.integers(1, 60), chunk=chunks, order=st.permutations(range(4)),
+       used=st.integers(1, 4))
+def test_fused_drift_passes(seed, n, chunk, order, used):
+    """The fused drifts' parallel twins (pair exponent, velocity and motility passes) give the
+    serial numbers for any subset of the terms in any order, edge runs cut everywhere."""
+    rng = np.random.default_rng(seed)
+    i, j = _grouped_edges(rng, n, 7)
+    start = voronoi_kernels.run_starts(i, chunk)
+    codes = np.array(order[:used], dtype=np.int64)
+    sep = rng.normal(0.0, 3.0, (len(i), 2))
+    sep[rng.random(len(i)) < 0.05] = 0.0  # r = 0 edges
+    areas = rng.uniform(-1.0, 20.0, n)
+    areas[rng.random(n) < 0.1] = np.nan
+    velocity, motility, position, eta, front = (rng.normal(size=(n, 2)) for _ in range(5))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        serial = fused.pair_exponent(i, sep, areas)
+        for w, g in zip(serial, fused.pair_exponent_parallel(i, sep, areas)):
+            np.testing.assert_array_equal(g, w)
+        r, a, arg = serial
+        gauss = np.exp(arg)
+        v_args = (codes, n, velocity, motility, position, -0.5, -1.3, 0.4, 0.2, 2.6, i, sep, r,
+                  a, gauss, 5.0, 1.4, 0.3)
+        np.testing.assert_array_equal(fused.velocity_pass_parallel(*v_args, start),
+                                      fused.velocity_pass(*v_args))
+        m_args = (codes, n, motility, areas, eta, 2.7, 0.13, -0.9, 0.6, front, i, j, 0.35)
+        np.testing.assert_array_equal(fused.motility_pass_parallel(*m_args, start),
+                                      fused.motility_pass(*m_args))

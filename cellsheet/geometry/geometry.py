@@ -269,6 +269,13 @@ class Geometry:
         return Neighbours(i=i, j=j, separation=sep, edge_length=ln)
 
     @cached_property
+    def neighbour_chunks(self) -> np.ndarray:
+        """Chunk bounds of ``neighbours``' edges for the parallel edge sums (``run_starts``
+        of ``neighbours.i``, which the per-cell pass leaves grouped by cell), found once for
+        every rule of the step; empty when the edges are not grouped."""
+        return voronoi_kernels.run_starts(self.neighbours.i, parallel.CHUNK)
+
+    @cached_property
     def coordination(self) -> np.ndarray:
         self._mark("coordination")
         return np.bincount(self.neighbours.i, minlength=self.n)

@@ -47,6 +47,11 @@ class RunConfig:
     threads: int = param(0, min=0,
                          doc="threads of the compiled kernels on large sheets (0 = every core); "
                              "the numbers are the same at any count")
+    reuse_memory: bool = param(True,
+                               doc="keep a step's large temporary arrays in the heap for the "
+                                   "next step instead of fresh pages from the kernel (glibc; "
+                                   "a third of a 10⁶-cell step was page faults); the numbers "
+                                   "do not change")
 
 
 @attrs.frozen

@@ -18,7 +18,9 @@ each rule) or a monitor on the plugin manager keeps the per-rule calls.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
+
+from cellsheet import parallel
 
 
 # term codes, in the order a rule's term is added
@@ -27,6 +29,7 @@ OU, DECAY, FRONT, ALIGNMENT = 0, 1, 2, 3
 _EMPTY_I = np.zeros(0, dtype=np.int64)
 _EMPTY_E = np.zeros(0)
 _EMPTY_2 = np.zeros((0, 2))
+_NO_EDGES = np.zeros(1, dtype=np.int64)  # chunk bounds of an empty edge list: no chunk
 
 
 @njit(cache=True, error_model="numpy")  # IEEE division, as numpy
@@ -42,6 +45,27 @@ def pair_exponent(i, sep, areas):
     a = np.empty(e)
     arg = np.empty(e)
     for k in range(e):
+        rk = np.hypot(sep[k, 0], sep[k, 1])
+        ak = a_cell[i[k]]
+        q = rk / ak
+        r[k] = rk
+        a[k] = ak
+        arg[k] = -(q * q)
+    return r, a, arg
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def pair_exponent_parallel(i, sep, areas):
+    """``pair_exponent``, one cell, then one edge per iteration, in parallel."""
+    e = i.shape[0]
+    a_cell = np.empty(areas.shape[0])
+    for c in prange(areas.shape[0]):
+        x = areas[c]
+        a_cell[c] = np.sqrt((x if (x >= 0.0 or x != x) else 0.0) / np.pi)
+    r = np.empty(e)
+    a = np.empty(e)
+    arg = np.empty(e)
+    for k in prange(e):
         rk = np.hypot(sep[k, 0], sep[k, 1])
         ak = a_cell[i[k]]
         q = rk / ak
@@ -87,6 +111,43 @@ def scale_rows(values, rows, factor):
         values[rows[k], 0] = values[rows[k], 0] * factor[k]
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _pair_edge(k, sep, r, a, gauss, two_u0, two_u1, r_a):
+    """F(r)/r of edge k (``kernels._pair_sum``'s arithmetic)."""
+    rk = r[k]
+    if rk > 0:
+        ak = a[k]
+        repel = two_u0 * rk / (ak * ak) * gauss[k]
+        stretch = rk - ak - r_a
+        attract = two_u1 * stretch if stretch > 0.0 else 0.0
+        return (repel - attract) / rk
+    return 0.0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _velocity_cell(c, codes, pair, velocity, motility, position, x_min, neg_alpha1, kappa,
+                   x0, two_k, out):
+    """out[c]: the terms ``codes`` of cell c's dv/dt added in that order from zero."""
+    s0 = 0.0
+    s1 = 0.0
+    for code in codes:
+        if code == PAIR:
+            s0 += pair[c, 0]
+            s1 += pair[c, 1]
+        elif code == WALL:
+            x = position[c, 0] - x_min
+            s0 += two_k * (x0 - x) if x <= x0 else 0.0
+            s1 += 0.0
+        elif code == DAMPING:
+            s0 += neg_alpha1 * velocity[c, 0]
+            s1 += neg_alpha1 * velocity[c, 1]
+        else:  # PROPULSION
+            s0 += kappa * motility[c, 0]
+            s1 += kappa * motility[c, 1]
+    out[c, 0] = s0
+    out[c, 1] = s1
+
+
 @njit(cache=True, error_model="numpy")
 def velocity_pass(codes, n, velocity, motility, position, x_min, neg_alpha1, kappa, x0,
                   two_k, i, sep, r, a, gauss, two_u0, two_u1, r_a):
@@ -94,38 +155,57 @@ def velocity_pass(codes, n, velocity, motility, position, x_min, neg_alpha1, kap
     edge loop is ``kernels._pair_sum``'s, the wall's ``kernels.wall_push``'s."""
     pair = np.zeros((n, 2))
     for k in range(i.shape[0]):
-        rk = r[k]
-        if rk > 0:
-            ak = a[k]
-            repel = two_u0 * rk / (ak * ak) * gauss[k]
-            stretch = rk - ak - r_a
-            attract = two_u1 * stretch if stretch > 0.0 else 0.0
-            f = (repel - attract) / rk
-        else:
-            f = 0.0
+        f = _pair_edge(k, sep, r, a, gauss, two_u0, two_u1, r_a)
         pair[i[k], 0] += f * sep[k, 0]
         pair[i[k], 1] += f * sep[k, 1]
     out = np.empty((n, 2))
     for c in range(n):
-        s0 = 0.0
-        s1 = 0.0
-        for code in codes:
-            if code == PAIR:
-                s0 += pair[c, 0]
-                s1 += pair[c, 1]
-            elif code == WALL:
-                x = position[c, 0] - x_min
-                s0 += two_k * (x0 - x) if x <= x0 else 0.0
-                s1 += 0.0
-            elif code == DAMPING:
-                s0 += neg_alpha1 * velocity[c, 0]
-                s1 += neg_alpha1 * velocity[c, 1]
-            else:  # PROPULSION
-                s0 += kappa * motility[c, 0]
-                s1 += kappa * motility[c, 1]
-        out[c, 0] = s0
-        out[c, 1] = s1
+        _velocity_cell(c, codes, pair, velocity, motility, position, x_min, neg_alpha1,
+                       kappa, x0, two_k, out)
     return out
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def velocity_pass_parallel(codes, n, velocity, motility, position, x_min, neg_alpha1, kappa,
+                           x0, two_k, i, sep, r, a, gauss, two_u0, two_u1, r_a, start):
+    """``velocity_pass`` over edge chunks ``start`` (``run_starts``: each cell's edges added
+    by one thread, in edge order, from zero), then one cell per iteration, in parallel."""
+    pair = np.zeros((n, 2))
+    for chunk in prange(start.shape[0] - 1):
+        for k in range(start[chunk], start[chunk + 1]):
+            f = _pair_edge(k, sep, r, a, gauss, two_u0, two_u1, r_a)
+            pair[i[k], 0] += f * sep[k, 0]
+            pair[i[k], 1] += f * sep[k, 1]
+    out = np.empty((n, 2))
+    for c in prange(n):
+        _velocity_cell(c, codes, pair, velocity, motility, position, x_min, neg_alpha1,
+                       kappa, x0, two_k, out)
+    return out
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _motility_cell(c, codes, motility, areas, eta, sigma0, rho0, neg_alpha2, D, front, diff,
+                   beta, out):
+    """out[c]: the terms ``codes`` of cell c's dm/dt added in that order from zero."""
+    s0 = 0.0
+    s1 = 0.0
+    for code in codes:
+        if code == OU:
+            x = 2.0 - (1.0 / areas[c]) / rho0
+            s = sigma0 * (x if (x >= 0.0 or x != x) else 0.0)
+            s0 += s * eta[c, 0]
+            s1 += s * eta[c, 1]
+        elif code == DECAY:
+            s0 += neg_alpha2 * motility[c, 0]
+            s1 += neg_alpha2 * motility[c, 1]
+        elif code == FRONT:
+            s0 += D * front[c, 0]
+            s1 += D * front[c, 1]
+        else:  # ALIGNMENT
+            s0 += beta * diff[c, 0]
+            s1 += beta * diff[c, 1]
+    out[c, 0] = s0
+    out[c, 1] = s1
 
 
 @njit(cache=True, error_model="numpy")
@@ -141,26 +221,39 @@ def motility_pass(codes, n, motility, areas, eta, sigma0, rho0, neg_alpha2, D, f
         diff[p, 1] += motility[q, 1] - motility[p, 1]
     out = np.empty((n, 2))
     for c in range(n):
-        s0 = 0.0
-        s1 = 0.0
-        for code in codes:
-            if code == OU:
-                x = 2.0 - (1.0 / areas[c]) / rho0
-                s = sigma0 * (x if (x >= 0.0 or x != x) else 0.0)
-                s0 += s * eta[c, 0]
-                s1 += s * eta[c, 1]
-            elif code == DECAY:
-                s0 += neg_alpha2 * motility[c, 0]
-                s1 += neg_alpha2 * motility[c, 1]
-            elif code == FRONT:
-                s0 += D * front[c, 0]
-                s1 += D * front[c, 1]
-            else:  # ALIGNMENT
-                s0 += beta * diff[c, 0]
-                s1 += beta * diff[c, 1]
-        out[c, 0] = s0
-        out[c, 1] = s1
+        _motility_cell(c, codes, motility, areas, eta, sigma0, rho0, neg_alpha2, D, front,
+                       diff, beta, out)
     return out
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def motility_pass_parallel(codes, n, motility, areas, eta, sigma0, rho0, neg_alpha2, D, front,
+                           i, j, beta, start):
+    """``motility_pass`` over edge chunks ``start`` (``run_starts``), then one cell per
+    iteration, in parallel."""
+    diff = np.zeros((n, 2))
+    for chunk in prange(start.shape[0] - 1):
+        for k in range(start[chunk], start[chunk + 1]):
+            p = i[k]
+            q = j[k]
+            diff[p, 0] += motility[q, 0] - motility[p, 0]
+            diff[p, 1] += motility[q, 1] - motility[p, 1]
+    out = np.empty((n, 2))
+    for c in prange(n):
+        _motility_cell(c, codes, motility, areas, eta, sigma0, rho0, neg_alpha2, D, front,
+                       diff, beta, out)
+    return out
+
+
+def _threaded(n, geometry, edges):
+    """(whether the parallel twins run, the edge chunks): on a large sheet (``parallel.use``)
+    whose neighbour edges, if the pass reads them, are grouped by cell."""
+    if not parallel.use(n):
+        return False, _EMPTY_I
+    if not edges:
+        return True, _NO_EDGES
+    start = geometry.neighbour_chunks
+    return len(start) > 0, start
 
 
 def _term(rule, kinds):
@@ -197,15 +290,16 @@ def _velocity(rules):
 
     def summed(sim, tissue, geometry):
         n = len(tissue)
+        threaded, start = _threaded(n, geometry, pair is not None)
         i, sep, r, a, gauss = _EMPTY_I, _EMPTY_2, _EMPTY_E, _EMPTY_E, _EMPTY_E
         two_u0 = two_u1 = r_a = 0.0
         if pair is not None:  # kernels.pair_force_sum, up to its last pass
             nb = geometry.neighbours
             p = pair.params
             i, sep = nb.i, np.ascontiguousarray(nb.separation, dtype=np.float64)
-            r, a, arg = pair_exponent(i, sep, np.ascontiguousarray(geometry.areas,
-                                                                   dtype=np.float64))
-            gauss = np.exp(arg)
+            areas = np.ascontiguousarray(geometry.areas, dtype=np.float64)
+            r, a, arg = (pair_exponent_parallel if threaded else pair_exponent)(i, sep, areas)
+            gauss = np.exp(arg, out=arg)  # in place: one array of E fewer to allocate
             two_u0, two_u1, r_a = 2.0 * p.U0, 2.0 * pair.U1, float(p.r_a)
         x_min = x0 = two_k = 0.0
         if wall is not None:
@@ -213,9 +307,11 @@ def _velocity(rules):
             x0, two_k = float(wall.params.x0), 2.0 * wall.params.k
         neg_alpha1 = -damping.params.alpha1 if damping is not None else 0.0
         kappa = float(propulsion.params.kappa) if propulsion is not None else 0.0
-        return velocity_pass(codes, n, tissue.velocity, tissue.motility, tissue.position,
-                             x_min, float(neg_alpha1), kappa, x0, two_k, i, sep, r, a, gauss,
-                             two_u0, two_u1, r_a)
+        args = (codes, n, tissue.velocity, tissue.motility, tissue.position, x_min,
+                float(neg_alpha1), kappa, x0, two_k, i, sep, r, a, gauss, two_u0, two_u1, r_a)
+        if threaded:
+            return velocity_pass_parallel(*args, start)
+        return velocity_pass(*args)
 
     return summed
 
@@ -234,6 +330,7 @@ def _motility(rules):
 
     def summed(sim, tissue, geometry):
         n = len(tissue)
+        threaded, start = _threaded(n, geometry, aligns)
         areas, eta, sigma0, rho0 = _EMPTY_E, _EMPTY_2, 0.0, 1.0
         if noise is not None:
             p = noise.params
@@ -247,9 +344,11 @@ def _motility(rules):
             nb = geometry.neighbours
             i, j, beta = nb.i, nb.j, align.params.beta
         neg_alpha2 = -decay.params.alpha2 if decay is not None else 0.0
-        return motility_pass(codes, n, np.ascontiguousarray(tissue.motility, dtype=np.float64),
-                             areas, eta, sigma0, rho0, float(neg_alpha2), float(D), front, i,
-                             j, float(beta))
+        args = (codes, n, np.ascontiguousarray(tissue.motility, dtype=np.float64), areas, eta,
+                sigma0, rho0, float(neg_alpha2), float(D), front, i, j, float(beta))
+        if threaded:
+            return motility_pass_parallel(*args, start)
+        return motility_pass(*args)
 
     return summed
 
