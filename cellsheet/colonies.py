@@ -19,9 +19,9 @@ import attrs
 import numpy as np
 
 from .boundary import (CLEAR_ROUNDS, AlphaShape, Boundary, Ghosts, PeriodicBox,
-                       boundary_candidates, coordinate_order, mesh_with_frame)
+                       boundary_candidates, mesh_with_frame)
 from .geometry.cell_mesh import CellMesh
-from .geometry.colony_kernels import keep_ghosts_in_box
+from .geometry.colony_kernels import hilbert_keys, keep_ghosts_in_box
 
 
 def place_ghosts(mesh: CellMesh, bnd: np.ndarray, covered: np.ndarray, r: float, h: float,
@@ -29,12 +29,27 @@ def place_ghosts(mesh: CellMesh, bnd: np.ndarray, covered: np.ndarray, r: float,
     """Ghosts along the alpha boundary ``bnd`` of ``mesh`` (the rules of ``Boundary.ghosts``:
     edge ghosts, corner arcs on a fixed angular grid, rings round lone points, less those too
     near the boundary or inside an edge's diametral circle), kept inside ``box`` (x_lo, x_hi,
-    y_lo, y_hi), in the strip's order (by coordinates alone)."""
+    y_lo, y_hi), in an order set by their coordinates alone (``curve_order``)."""
     segments, lonely, edge, centre, cos, sin, ring = boundary_candidates(mesh, bnd, covered,
                                                                          r, h)
     g = keep_ghosts_in_box(edge, centre, cos, sin, np.ascontiguousarray(lonely), ring, r,
                            *map(float, box), segments, r * (1.0 - 1e-9), CLEAR_ROUNDS)
-    return coordinate_order(g)
+    return curve_order(g)
+
+
+CURVE_CELL = 20.0  # µm: the squares of curve_order (the strip's bands of x are as wide)
+CURVE_BITS = 21  # 2^21 squares a side: ±21 m about the origin
+
+
+def curve_order(g: np.ndarray) -> np.ndarray:
+    """``g`` in an order set by the coordinates alone, as ``coordinate_order`` (so a kept mesh
+    and a fresh one resolve cocircular ties alike), but along a Hilbert curve over squares of
+    ``CURVE_CELL``, then by y and x within a square: the ghosts of a colony lie round a disc
+    or along both sides of a gap, where the strip's bands of x would alternate between
+    opposite sides and make every insertion's walk cross the sheet (a 4·10⁵-cell island:
+    9 ms of insertion a step against 1.9 ms in order along the boundary)."""
+    keys = hilbert_keys(np.ascontiguousarray(g, dtype=np.float64), CURVE_CELL, CURVE_BITS)
+    return g[np.lexsort((g[:, 0], g[:, 1], keys))]
 
 
 # -- the island ---------------------------------------------------------------------------------

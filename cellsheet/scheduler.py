@@ -61,6 +61,9 @@ def _what(value, exc: Exception | None = None) -> str:
             f"of shape {value.shape}")
 
 
+_MASK = "a boolean mask of shape ({},)"  # what a division gate must return
+
+
 class Simulation:
     """A configured run of one scene.
 
@@ -766,18 +769,17 @@ class Simulation:
             name = gate.call.rule
             allowed = self._exec(gate.call, sim=self, tissue=tissue, geometry=geo,
                                  candidates=candidates)
-            expected = f"a boolean mask of shape ({len(tissue)},)"
             try:
                 arr = np.asarray(allowed)
             except Exception as exc:
                 raise self._bad(name, "cellsheet_division_gate",
-                                _what(allowed, exc), expected) from None
+                                _what(allowed, exc), _MASK.format(len(tissue))) from None
             if arr.shape != mask.shape:
                 raise self._bad(name, "cellsheet_division_gate",
-                                f"a gate of shape {arr.shape}", expected)
+                                f"a gate of shape {arr.shape}", _MASK.format(len(tissue)))
             if arr.dtype.kind not in "biu":  # strings would all read as true
                 raise self._bad(name, "cellsheet_division_gate", _what(arr),
-                                expected)
+                                _MASK.format(len(tissue)))
             mask &= arr if arr.dtype.kind == "b" else arr.astype(bool)
             candidates = mask.nonzero()[0]
             if not len(candidates):

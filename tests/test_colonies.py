@@ -12,6 +12,8 @@ from hypothesis import strategies as st
 from scipy.spatial import ConvexHull, Voronoi
 
 from cellsheet.colonies import Island, Wound
+
+from conftest import PROPERTY
 from cellsheet.errors import InitialConditionError, SceneError
 from cellsheet.geometry import Geometry
 from cellsheet.geometry.tracking import MeshTracker
@@ -485,3 +487,21 @@ def test_the_viewer_shows_an_island_or_a_wound(tmp_path, kind):
             assert v.cell_at(lo[0] - 30.0, lo[1] - 30.0) is None
         else:
             assert v.cell_at(run.x_min + 0.5 * float(run.boundary.width), 1.0) is None
+
+
+@PROPERTY
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(0, 400))
+def test_curve_order_depends_on_the_coordinates_alone(seed, n):
+    """The colonies' ghost order is a permutation set by the coordinates alone (a shuffled
+    input comes out the same), and it follows the curve: most steps are short."""
+    from cellsheet.colonies import CURVE_CELL, curve_order
+    rng = np.random.default_rng(seed)
+    ang = rng.uniform(0, 2 * np.pi, n)
+    g = np.column_stack([300 * np.cos(ang), 300 * np.sin(ang)]) + rng.normal(0, 1, (n, 2))
+    out = curve_order(g)
+    np.testing.assert_array_equal(out, curve_order(g[rng.permutation(n)]))
+    assert sorted(map(tuple, out)) == sorted(map(tuple, g))
+    if n >= 200:  # round a circle of 300 µm the curve jumps about 10 times (the strip's
+        # bands of x, coordinate_order, about 60: twice a band)
+        jumps = np.count_nonzero(np.hypot(*np.diff(out, axis=0).T) > 4 * CURVE_CELL)
+        assert jumps <= 20

@@ -201,6 +201,19 @@ def test_run_starts_cut_between_cells():
 
 
 @PROPERTY
+@given(seed=seeds, n=st.integers(0, 60), chunk=chunks, shuffled=st.booleans())
+def test_run_starts_parallel(seed, n, chunk, shuffled):
+    rng = np.random.default_rng(seed)
+    i, _ = _grouped_edges(rng, max(n, 1), 7)
+    i = i[:n * 4]  # some lists end inside a run, some are empty
+    if shuffled and len(i) > 1:
+        k = rng.integers(1, len(i))
+        i[k - 1], i[k] = i[k] + 1, i[k - 1]  # one descent somewhere
+    np.testing.assert_array_equal(voronoi_kernels.run_starts_parallel(i, chunk),
+                                  voronoi_kernels.run_starts(i, chunk))
+
+
+@PROPERTY
 @given(seed=seeds, n=st.integers(1, 60), chunk=chunks)
 def test_edge_sums(seed, n, chunk):
     rng = np.random.default_rng(seed)

@@ -50,3 +50,32 @@ def keep_ghosts_in_box(edge, centre, cos_t, sin_t, lonely, ring, r, x_lo, x_hi, 
             out[j, 1] = g[i, 1]
             j += 1
     return out
+
+
+@njit(cache=True)
+def hilbert_keys(points, cell, bits):
+    """For each point, the index along a Hilbert curve of the square of side ``cell`` it
+    falls in (the grid of 2^bits squares a side, centred on the origin): consecutive indices
+    are neighbouring squares, so points sorted by it stay close to each other wherever the
+    boundary runs (round a disc, along two sides of a gap)."""
+    n = points.shape[0]
+    side = 1 << bits
+    half = side // 2
+    keys = np.empty(n, dtype=np.int64)
+    for p in range(n):
+        x = min(max(int(np.floor(points[p, 0] / cell)) + half, 0), side - 1)
+        y = min(max(int(np.floor(points[p, 1] / cell)) + half, 0), side - 1)
+        d = 0
+        s = half
+        while s > 0:  # the classic xy -> d of a Hilbert curve: quadrant, then rotate
+            rx = 1 if (x & s) > 0 else 0
+            ry = 1 if (y & s) > 0 else 0
+            d += s * s * ((3 * rx) ^ ry)
+            if ry == 0:
+                if rx == 1:
+                    x = s - 1 - x
+                    y = s - 1 - y
+                x, y = y, x
+            s //= 2
+        keys[p] = d
+    return keys

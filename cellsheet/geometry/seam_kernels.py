@@ -187,3 +187,16 @@ def box_images(points, x_min, width, height, margin):
         src[i] = i
     _box_image_rows(points, x_min, width, height, margin, ext, src, n)
     return ext, src
+
+
+@njit(cache=True)
+def same_prefix(ids, kept):
+    """Whether ``ids`` starts with ``kept`` (``np.array_equal(ids[:len(kept)], kept)`` for
+    ``len(ids) >= len(kept)``, without its temporaries: the kept mesh's check, every step,
+    that no cell was removed or reordered)."""
+    if ids.shape[0] < kept.shape[0]:
+        return False
+    for k in range(kept.shape[0]):
+        if ids[k] != kept[k]:
+            return False
+    return True

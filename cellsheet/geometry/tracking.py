@@ -21,7 +21,7 @@ import numpy as np
 from .cell_mesh import CellMesh
 from .. import parallel
 from .delaunay_kernels import insert_points, repair, repair_parallel, sort_triangles
-from .seam_kernels import follow_copies, output_order, seam_copies
+from .seam_kernels import follow_copies, output_order, same_prefix, seam_copies
 from .triangulation import delaunay_adjacency
 
 
@@ -89,7 +89,7 @@ class MeshTracker:
             return False
         n_old = len(self._ids)
         n = len(positions)
-        if n < n_old or not np.array_equal(ids[:n_old], self._ids) or len(self._tris) == 0:
+        if n < n_old or len(self._tris) == 0 or not same_prefix(ids, self._ids):
             return False
         b = self.boundary
         k = len(self._src)

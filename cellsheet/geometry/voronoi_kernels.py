@@ -405,6 +405,33 @@ def run_starts(i, chunk):
 
 
 @njit(cache=True, parallel=True)
+def run_starts_parallel(i, chunk):
+    """``run_starts``, the grouping check and each chunk's start found in parallel (each
+    chunk alone; a start depends only on ``i``), then the same backward pass."""
+    e = i.shape[0]
+    chunks = (e + chunk - 1) // chunk
+    unsorted = np.zeros(max(chunks, 1), dtype=np.bool_)
+    for c in prange(chunks):
+        for k in range(max(c * chunk, 1), min((c + 1) * chunk, e)):
+            if i[k] < i[k - 1]:
+                unsorted[c] = True
+                break
+    if unsorted.any():
+        return np.empty(0, dtype=np.int64)
+    start = np.empty(chunks + 1, dtype=np.int64)
+    for c in prange(chunks):
+        s = c * chunk
+        while 0 < s < e and i[s] == i[s - 1]:
+            s += 1
+        start[c] = s
+    start[chunks] = e
+    for c in range(chunks - 1, -1, -1):  # a run longer than a chunk swallows the next start
+        if start[c] > start[c + 1]:
+            start[c] = start[c + 1]
+    return start
+
+
+@njit(cache=True, parallel=True)
 def sum_differences_parallel(i, j, values, n, start):
     """``sum_differences`` over edge chunks ``start`` (``run_starts``): each cell's edges are
     added by one thread, in edge order, from zero: the serial kernel's numbers."""
