@@ -1,11 +1,13 @@
 """Seconds per step against the number of threads, on a sheet of about 10⁵ cells.
 
-    python benchmarks/bench_threads.py [--rows 2560] [--threads 1,2] [--blocks 5]
-                                       [--steps 3] [--warmup 3] [--no-kernels]
+    python benchmarks/bench_threads.py [--rows 2560 | --island RADIUS] [--threads 1,2]
+                                       [--blocks 5] [--steps 3] [--warmup 3] [--no-kernels]
 
 The sheet is the reference scene (examples/hexanematic.toml) with the strip made taller, as
-in bench_scaling.py: ``initial.rows = 2560`` and 38 columns give N = 97 280 cells; output
-off. Each thread count runs in its own subprocess (``run.threads = k``), all started at
+in bench_scaling.py: ``initial.rows = 2560`` and 38 columns give N = 97 280 cells; or, with
+``--island``, the colony of examples/island.toml (a free boundary all around) of that
+radius: 950 µm gives about 4·10⁵ cells, whose front is a far smaller share of the sheet than
+the tall strip's two sides. Output off. Each thread count runs in its own subprocess (``run.threads = k``), all started at
 once and warmed up (imports, compilation, the first geometry, ``--warmup`` steps); then the
 blocks are interleaved: block 1 of every count one after the other, then block 2, and so on,
 one subprocess stepping at a time, so that a change of the machine's load hits every count
@@ -34,21 +36,26 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 SCENE = HERE.parent / "examples" / "hexanematic.toml"
+ISLAND = HERE.parent / "examples" / "island.toml"
 COLUMNS = 38
 
 
-def _simulation(rows: int, threads: int):
+def _simulation(rows: int, threads: int, island: float = 0.0):
     import cellsheet
 
+    if island:  # the whole colony: a free boundary all around, no wall, no seam
+        scene = cellsheet.load_scene(ISLAND, [f"initial.radius={island}", "output.path=''",
+                                              f"run.threads={threads}"])
+        return cellsheet.Simulation(scene)
     scene = cellsheet.load_scene(SCENE, [f"initial.rows={rows}", f"initial.columns={COLUMNS}",
                                          "output.path=''", f"run.threads={threads}"])
     return cellsheet.Simulation(scene)
 
 
-def worker(rows: int, threads: int, warmup: int) -> None:
+def worker(rows: int, threads: int, warmup: int, island: float) -> None:
     """Build and warm up, then run one block per line read from stdin ("steps"), answering
     each with a JSON line."""
-    sim = _simulation(rows, threads)
+    sim = _simulation(rows, threads, island)
     sim.run(warmup)
     print(json.dumps({"ready": True, "n": len(sim.tissue), "threads": sim.threads}),
           flush=True)
@@ -62,13 +69,13 @@ def worker(rows: int, threads: int, warmup: int) -> None:
                           "n": 0.5 * (a + len(sim.tissue))}), flush=True)
 
 
-def kernel_worker(rows: int, steps: int, warmup: int) -> dict:
+def kernel_worker(rows: int, steps: int, warmup: int, island: float) -> dict:
     """One thread: every module-level compiled kernel the step reaches from Python, timed."""
     import importlib
 
     from numba.core.registry import CPUDispatcher
 
-    sim = _simulation(rows, 1)
+    sim = _simulation(rows, 1, island)
     sim.run(warmup)  # every kernel compiled or loaded: replacing the module names is safe now
     spent = collections.defaultdict(float)
     twins = set()
@@ -77,8 +84,8 @@ def kernel_worker(rows: int, steps: int, warmup: int) -> dict:
                "cellsheet.geometry.ghost_kernels", "cellsheet.geometry.seam_kernels",
                "cellsheet.geometry.tracking", "cellsheet.geometry.geometry",
                "cellsheet.geometry.triangulation", "cellsheet.boundary", "cellsheet.guard",
-               "cellsheet.scheduler", "cellsheet_rules.kernels", "cellsheet_rules.forces",
-               "cellsheet_rules.motility"]
+               "cellsheet.scheduler", "cellsheet.colonies", "cellsheet_rules.kernels",
+               "cellsheet_rules.forces", "cellsheet_rules.motility", "cellsheet_rules.fused"]
     for name in modules:
         mod = importlib.import_module(name)
         for attr, f in list(vars(mod).items()):
@@ -104,10 +111,10 @@ def kernel_worker(rows: int, steps: int, warmup: int) -> dict:
 
 
 class Worker:
-    def __init__(self, rows: int, threads: int, warmup: int):
+    def __init__(self, rows: int, threads: int, warmup: int, island: float):
         self.proc = subprocess.Popen(
             [sys.executable, __file__, "--worker", str(threads), "--rows", str(rows),
-             "--warmup", str(warmup)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+             "--warmup", str(warmup), "--island", str(island)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
             text=True, env={**os.environ, "PYTHONWARNINGS": "ignore"})
 
     def read(self) -> dict:
@@ -129,6 +136,9 @@ class Worker:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rows", type=int, default=2560, help="initial.rows (38 columns)")
+    ap.add_argument("--island", type=float, default=0.0,
+                    help="instead of the strip, examples/island.toml with this initial.radius "
+                         "(µm; 950: about 4·10⁵ cells)")
     ap.add_argument("--threads", default="", help="thread counts, comma-separated "
                                                   "(default: 1, 2, ..., every core)")
     ap.add_argument("--blocks", type=int, default=5)
@@ -139,10 +149,10 @@ def main() -> None:
     ap.add_argument("--kernel-worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker is not None:
-        worker(args.rows, args.worker, args.warmup)
+        worker(args.rows, args.worker, args.warmup, args.island)
         return
     if args.kernel_worker:
-        print(json.dumps(kernel_worker(args.rows, args.steps, args.warmup)))
+        print(json.dumps(kernel_worker(args.rows, args.steps, args.warmup, args.island)))
         return
 
     import numba
@@ -150,7 +160,7 @@ def main() -> None:
     top = int(numba.config.NUMBA_NUM_THREADS)
     counts = ([int(k) for k in args.threads.split(",")] if args.threads
               else list(range(1, top + 1)))
-    workers = {k: Worker(args.rows, k, args.warmup) for k in counts}
+    workers = {k: Worker(args.rows, k, args.warmup, args.island) for k in counts}
     ready = {k: w.read() for k, w in workers.items()}
     rounds = []
     for b in range(args.blocks):
@@ -162,8 +172,10 @@ def main() -> None:
         w.close()
 
     n = statistics.mean(r[counts[0]]["n"] for r in rounds)
-    print(f"seconds per step against threads, N = {n:.0f} cells (reference scene, "
-          f"initial.rows = {args.rows}); {args.blocks} interleaved blocks of {args.steps} "
+    sheet = (f"examples/island.toml, initial.radius = {args.island:g}" if args.island else
+             f"reference scene, initial.rows = {args.rows}")
+    print(f"seconds per step against threads, N = {n:.0f} cells ({sheet}); "
+          f"{args.blocks} interleaved blocks of {args.steps} "
           f"steps; machine: {os.cpu_count()} cores, numba offers {top}; load average "
           f"{os.getloadavg()[0]:.1f} at the end")
     print(f"{'threads':>7} {'s/step':>8} {'CPU s/step':>10} {'µs/cell-step':>12} "
@@ -180,7 +192,8 @@ def main() -> None:
         return
     out = subprocess.run([sys.executable, __file__, "--kernel-worker", "--rows",
                           str(args.rows), "--steps", str(args.blocks * args.steps),
-                          "--warmup", str(args.warmup)], capture_output=True, text=True,
+                          "--warmup", str(args.warmup), "--island", str(args.island)],
+                         capture_output=True, text=True,
                          env={**os.environ, "PYTHONWARNINGS": "ignore"})
     if out.returncode:
         raise RuntimeError(f"kernel worker failed:\n{out.stderr[-3000:]}")
