@@ -7,7 +7,8 @@ pages from the kernel and gives them back when it is freed, so every step pays a
 for every 4 KiB of every such array again: at 972 800 cells that was a third of the step, and
 it grows faster than the sheet (docs/performance.md, "10⁶ cells"). Raising the threshold keeps
 those arrays in the heap, where a freed block is reused by the next step's array of the same
-size. The numbers do not change (the same arithmetic on the same values); the resident memory
+size, and raising the trim threshold with it keeps the freed top of the heap for the next
+step too. The numbers do not change (the same arithmetic on the same values); the resident memory
 stays near its peak between steps instead of falling back, which a simulation process holds
 anyway.
 
@@ -20,7 +21,7 @@ import ctypes
 import ctypes.util
 import sys
 
-M_MMAP_THRESHOLD = -3  # mallopt's parameter number (malloc.h)
+M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3  # mallopt's parameter numbers (malloc.h)
 # Blocks up to this size come from the heap: above any array a step of 10⁷ cells allocates,
 # below a mapping so large that keeping it resident after it is freed would matter.
 THRESHOLD = 1 << 30
@@ -29,8 +30,8 @@ _applied: bool | None = None  # None: not tried yet
 
 
 def keep_in_heap() -> bool:
-    """Raise glibc's mmap threshold to ``THRESHOLD`` once per process; True if it is raised
-    (now or before), False where this C library does not offer it."""
+    """Raise glibc's mmap and trim thresholds to ``THRESHOLD`` once per process; True if they
+    are raised (now or before), False where this C library does not offer it."""
     global _applied
     if _applied is None:
         _applied = False
@@ -42,5 +43,9 @@ def keep_in_heap() -> bool:
                 return False
             mallopt.argtypes = (ctypes.c_int, ctypes.c_int)
             mallopt.restype = ctypes.c_int
-            _applied = mallopt(M_MMAP_THRESHOLD, THRESHOLD) == 1
+            # a threshold set by hand stops glibc adapting the trim threshold too: without
+            # raising it, a freed block at the top of the heap goes back to the kernel and
+            # the next step faults it in again
+            _applied = (mallopt(M_MMAP_THRESHOLD, THRESHOLD) == 1
+                        and mallopt(M_TRIM_THRESHOLD, THRESHOLD) == 1)
     return _applied
