@@ -366,17 +366,8 @@ def contacts_parallel(src, dst, length, owner, pts, n, shortest, chunk):
     sep = np.empty((e, 2))
     ln = np.empty(e)
     for c in prange(chunks):
-        row = start[c]
-        for k in range(c * chunk, min(total, (c + 1) * chunk)):
-            w = dst[k]
-            if owner[w] >= 0 and length[k] > shortest:
-                p = src[k]
-                i[row] = p
-                j[row] = owner[w]
-                sep[row, 0] = pts[p, 0] - pts[w, 0]
-                sep[row, 1] = pts[p, 1] - pts[w, 1]
-                ln[row] = length[k]
-                row += 1
+        _contacts_fill(src, dst, length, owner, pts, shortest, c * chunk,
+                       min(total, (c + 1) * chunk), start[c], i, j, sep, ln)
     return i, j, sep, ln
 
 
@@ -437,11 +428,7 @@ def sum_differences_parallel(i, j, values, n, start):
     added by one thread, in edge order, from zero: the serial kernel's numbers."""
     out = np.zeros((n, 2))
     for c in prange(start.shape[0] - 1):
-        for k in range(start[c], start[c + 1]):
-            a = i[k]
-            b = j[k]
-            out[a, 0] += values[b, 0] - values[a, 0]
-            out[a, 1] += values[b, 1] - values[a, 1]
+        difference_sums(i, j, values, start[c], start[c + 1], out)
     return out
 
 
@@ -450,17 +437,7 @@ def smallest_around_parallel(values, i, j, start):
     """``smallest_around`` over edge chunks ``start`` (``run_starts``)."""
     out = values.copy()
     for c in prange(start.shape[0] - 1):
-        k = start[c]
-        e = start[c + 1]
-        while k < e:
-            cell = i[k]
-            low = out[cell]
-            while k < e and i[k] == cell:
-                v = values[j[k]]
-                if v < low or v != v:
-                    low = v
-                k += 1
-            out[cell] = low
+        _smallest_runs(values, i, j, start[c], start[c + 1], out)
     return out
 
 
@@ -470,12 +447,8 @@ def front_bias_parallel(src, dst, length, ghost_index, front, pts, centroids, n,
     """``front_bias`` over edge chunks ``start`` (``run_starts`` of ``src``)."""
     g = np.zeros((n, 2))
     for c in prange(start.shape[0] - 1):
-        for k in range(start[c], start[c + 1]):
-            gi = ghost_index[dst[k]]
-            if gi >= 0 and length[k] > shortest and front[gi]:
-                p = src[k]
-                g[p, 0] += pts[dst[k], 0] - centroids[p, 0]
-                g[p, 1] += pts[dst[k], 1] - centroids[p, 1]
+        _front_sums(src, dst, length, ghost_index, front, pts, centroids, shortest, start[c],
+                    start[c + 1], g)
     for p in prange(n):
         norm = np.hypot(g[p, 0], g[p, 1])
         if norm > 0.0:
@@ -499,26 +472,67 @@ def centroids(positions, moments, areas):
 def contacts(src, dst, length, owner, pts, n, shortest):
     """The edges between cells (not ghosts) whose dual Voronoi edge is longer than
     ``shortest``: rows i, neighbour cells j, separations r_i - r_j, edge lengths."""
-    e = 0
-    for k in range(src.shape[0]):
-        if owner[dst[k]] >= 0 and length[k] > shortest:
-            e += 1
+    e = _contacts_count(src, dst, length, owner, shortest, 0, src.shape[0])
     i = np.empty(e, dtype=np.int64)
     j = np.empty(e, dtype=np.int64)
     sep = np.empty((e, 2))
     ln = np.empty(e)
-    c = 0
-    for k in range(src.shape[0]):
+    _contacts_fill(src, dst, length, owner, pts, shortest, 0, src.shape[0], 0, i, j, sep, ln)
+    return i, j, sep, ln
+
+
+# -- the edge loops of the kernels below, over edges k0:k1 ---------------------------------------
+# The serial kernel runs one over every edge, its parallel twin one per chunk from a prange:
+# the same operations in the same order, and a loop compiled on its own (inside a prange
+# body, numba compiled these loops three to four times slower).
+@njit(cache=True)
+def _contacts_fill(src, dst, length, owner, pts, shortest, k0, k1, row, i, j, sep, ln):
+    """``contacts``' rows of edges k0:k1, from output row ``row`` on."""
+    for k in range(k0, k1):
         w = dst[k]
         if owner[w] >= 0 and length[k] > shortest:
             p = src[k]
-            i[c] = p
-            j[c] = owner[w]
-            sep[c, 0] = pts[p, 0] - pts[w, 0]
-            sep[c, 1] = pts[p, 1] - pts[w, 1]
-            ln[c] = length[k]
-            c += 1
-    return i, j, sep, ln
+            i[row] = p
+            j[row] = owner[w]
+            sep[row, 0] = pts[p, 0] - pts[w, 0]
+            sep[row, 1] = pts[p, 1] - pts[w, 1]
+            ln[row] = length[k]
+            row += 1
+
+
+@njit(cache=True)
+def _front_sums(src, dst, length, ghost_index, front, pts, centroids, shortest, k0, k1, g):
+    """``front_bias``'s sums of edges k0:k1 into ``g``."""
+    for k in range(k0, k1):
+        gi = ghost_index[dst[k]]
+        if gi >= 0 and length[k] > shortest and front[gi]:
+            p = src[k]
+            g[p, 0] += pts[dst[k], 0] - centroids[p, 0]
+            g[p, 1] += pts[dst[k], 1] - centroids[p, 1]
+
+
+@njit(cache=True)
+def _smallest_runs(values, i, j, k, e, out):
+    """``smallest_around``'s running minima of edges k:e (whole runs of a cell) into ``out``."""
+    while k < e:  # the edges come grouped by i: one running minimum per run
+        c = i[k]
+        low = out[c]
+        while k < e and i[k] == c:
+            v = values[j[k]]
+            if v < low or v != v:
+                low = v
+            k += 1
+        out[c] = low
+
+
+@njit(cache=True)
+def difference_sums(i, j, values, k0, k1, out):
+    """``sum_differences``' sums of edges k0:k1 into ``out``."""
+    for k in range(k0, k1):
+        a = i[k]
+        b = j[k]
+        out[a, 0] += values[b, 0] - values[a, 0]
+        out[a, 1] += values[b, 1] - values[a, 1]
 
 
 @njit(cache=True)
@@ -526,12 +540,8 @@ def front_bias(src, dst, length, ghost_index, front, pts, centroids, n, shortest
     """g_i: the unit vector of the summed vectors from each cell's centroid to the front
     ghosts it shares a Voronoi edge with (zero for cells that touch none)."""
     g = np.zeros((n, 2))
-    for k in range(src.shape[0]):
-        gi = ghost_index[dst[k]]
-        if gi >= 0 and length[k] > shortest and front[gi]:
-            p = src[k]
-            g[p, 0] += pts[dst[k], 0] - centroids[p, 0]
-            g[p, 1] += pts[dst[k], 1] - centroids[p, 1]
+    _front_sums(src, dst, length, ghost_index, front, pts, centroids, shortest, 0,
+                src.shape[0], g)
     for p in range(n):
         norm = np.hypot(g[p, 0], g[p, 1])
         if norm > 0.0:
@@ -546,17 +556,7 @@ def smallest_around(values, i, j):
     """For each cell, the smallest of its own value and those of its neighbours j over the
     edges i -> j (a NaN anywhere in that set wins, as with ``np.minimum``)."""
     out = values.copy()
-    k = 0
-    e = i.shape[0]
-    while k < e:  # the edges come grouped by i: one running minimum per run
-        c = i[k]
-        low = out[c]
-        while k < e and i[k] == c:
-            v = values[j[k]]
-            if v < low or v != v:
-                low = v
-            k += 1
-        out[c] = low
+    _smallest_runs(values, i, j, 0, i.shape[0], out)
     return out
 
 
@@ -565,9 +565,5 @@ def sum_differences(i, j, values, n):
     """(n, 2): for each cell i, the sum over its edges i -> j of values[j] - values[i], added
     edge by edge in order (the same rounding as ``sum_per_cell`` of the differences)."""
     out = np.zeros((n, 2))
-    for k in range(i.shape[0]):
-        a = i[k]
-        b = j[k]
-        out[a, 0] += values[b, 0] - values[a, 0]
-        out[a, 1] += values[b, 1] - values[a, 1]
+    difference_sums(i, j, values, 0, i.shape[0], out)
     return out

@@ -21,6 +21,9 @@ import numpy as np
 from numba import njit, prange
 
 from cellsheet import parallel
+from cellsheet.geometry.voronoi_kernels import difference_sums
+
+from .kernels import pair_sums
 
 
 # term codes, in the order a rule's term is added
@@ -112,19 +115,6 @@ def scale_rows(values, rows, factor):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _pair_edge(k, sep, r, a, gauss, two_u0, two_u1, r_a):
-    """F(r)/r of edge k (``kernels._pair_sum``'s arithmetic)."""
-    rk = r[k]
-    if rk > 0:
-        ak = a[k]
-        repel = two_u0 * rk / (ak * ak) * gauss[k]
-        stretch = rk - ak - r_a
-        attract = two_u1 * stretch if stretch > 0.0 else 0.0
-        return (repel - attract) / rk
-    return 0.0
-
-
-@njit(cache=True, error_model="numpy", inline="always")
 def _velocity_cell(c, codes, pair, velocity, motility, position, x_min, neg_alpha1, kappa,
                    x0, two_k, out):
     """out[c]: the terms ``codes`` of cell c's dv/dt added in that order from zero."""
@@ -152,12 +142,9 @@ def _velocity_cell(c, codes, pair, velocity, motility, position, x_min, neg_alph
 def velocity_pass(codes, n, velocity, motility, position, x_min, neg_alpha1, kappa, x0,
                   two_k, i, sep, r, a, gauss, two_u0, two_u1, r_a):
     """(n, 2): the terms ``codes`` of dv/dt added in that order from zero; the pair force's
-    edge loop is ``kernels._pair_sum``'s, the wall's ``kernels.wall_push``'s."""
+    edge loop is ``kernels.pair_sums``, the wall's ``kernels.wall_push``'s."""
     pair = np.zeros((n, 2))
-    for k in range(i.shape[0]):
-        f = _pair_edge(k, sep, r, a, gauss, two_u0, two_u1, r_a)
-        pair[i[k], 0] += f * sep[k, 0]
-        pair[i[k], 1] += f * sep[k, 1]
+    pair_sums(i, sep, r, a, gauss, two_u0, two_u1, r_a, 0, i.shape[0], pair)
     out = np.empty((n, 2))
     for c in range(n):
         _velocity_cell(c, codes, pair, velocity, motility, position, x_min, neg_alpha1,
@@ -172,10 +159,8 @@ def velocity_pass_parallel(codes, n, velocity, motility, position, x_min, neg_al
     by one thread, in edge order, from zero), then one cell per iteration, in parallel."""
     pair = np.zeros((n, 2))
     for chunk in prange(start.shape[0] - 1):
-        for k in range(start[chunk], start[chunk + 1]):
-            f = _pair_edge(k, sep, r, a, gauss, two_u0, two_u1, r_a)
-            pair[i[k], 0] += f * sep[k, 0]
-            pair[i[k], 1] += f * sep[k, 1]
+        pair_sums(i, sep, r, a, gauss, two_u0, two_u1, r_a, start[chunk], start[chunk + 1],
+                  pair)
     out = np.empty((n, 2))
     for c in prange(n):
         _velocity_cell(c, codes, pair, velocity, motility, position, x_min, neg_alpha1,
@@ -212,13 +197,9 @@ def _motility_cell(c, codes, motility, areas, eta, sigma0, rho0, neg_alpha2, D, 
 def motility_pass(codes, n, motility, areas, eta, sigma0, rho0, neg_alpha2, D, front, i, j,
                   beta):
     """(n, 2): the terms ``codes`` of dm/dt added in that order from zero; the noise is
-    ``kernels.ou_drift``'s, the alignment's edge loop ``sum_differences``'."""
+    ``kernels.ou_drift``'s, the alignment's edge loop ``difference_sums``."""
     diff = np.zeros((n, 2))
-    for k in range(i.shape[0]):
-        p = i[k]
-        q = j[k]
-        diff[p, 0] += motility[q, 0] - motility[p, 0]
-        diff[p, 1] += motility[q, 1] - motility[p, 1]
+    difference_sums(i, j, motility, 0, i.shape[0], diff)
     out = np.empty((n, 2))
     for c in range(n):
         _motility_cell(c, codes, motility, areas, eta, sigma0, rho0, neg_alpha2, D, front,
@@ -233,11 +214,7 @@ def motility_pass_parallel(codes, n, motility, areas, eta, sigma0, rho0, neg_alp
     iteration, in parallel."""
     diff = np.zeros((n, 2))
     for chunk in prange(start.shape[0] - 1):
-        for k in range(start[chunk], start[chunk + 1]):
-            p = i[k]
-            q = j[k]
-            diff[p, 0] += motility[q, 0] - motility[p, 0]
-            diff[p, 1] += motility[q, 1] - motility[p, 1]
+        difference_sums(i, j, motility, start[chunk], start[chunk + 1], diff)
     out = np.empty((n, 2))
     for c in prange(n):
         _motility_cell(c, codes, motility, areas, eta, sigma0, rho0, neg_alpha2, D, front,

@@ -34,10 +34,11 @@ def _pair_exponent(i, sep, a_cell):
 
 
 @njit(cache=True, error_model="numpy")  # IEEE division, as numpy
-def _pair_sum(i, sep, r, a, gauss, two_u0, two_u1, r_a, n):
-    """Σ over edges of F(r)/r · (r_i - r_j) into cell i, F = 2U0 r/a² e^{-(r/a)²} - 2U1 (r-a-r_a)₊."""
-    out = np.zeros((n, 2))
-    for k in range(i.shape[0]):
+def pair_sums(i, sep, r, a, gauss, two_u0, two_u1, r_a, k0, k1, out):
+    """F(r)/r · (r_i - r_j) of edges k0:k1 added into ``out[i]``, F = 2U0 r/a² e^{-(r/a)²} -
+    2U1 (r-a-r_a)₊: the serial sum runs it over every edge, the parallel one per chunk (a
+    loop compiled on its own: inside a prange body numba compiles it several times slower)."""
+    for k in range(k0, k1):
         rk = r[k]
         if rk > 0:
             ak = a[k]
@@ -49,6 +50,13 @@ def _pair_sum(i, sep, r, a, gauss, two_u0, two_u1, r_a, n):
             f = 0.0
         out[i[k], 0] += f * sep[k, 0]
         out[i[k], 1] += f * sep[k, 1]
+
+
+@njit(cache=True, error_model="numpy")  # IEEE division, as numpy
+def _pair_sum(i, sep, r, a, gauss, two_u0, two_u1, r_a, n):
+    """Σ over edges of F(r)/r · (r_i - r_j) into cell i (``pair_sums``)."""
+    out = np.zeros((n, 2))
+    pair_sums(i, sep, r, a, gauss, two_u0, two_u1, r_a, 0, i.shape[0], out)
     return out
 
 
@@ -75,18 +83,7 @@ def _pair_sum_parallel(i, sep, r, a, gauss, two_u0, two_u1, r_a, n, start):
     by one thread, in edge order, from zero (the serial kernel's numbers)."""
     out = np.zeros((n, 2))
     for c in prange(start.shape[0] - 1):
-        for k in range(start[c], start[c + 1]):
-            rk = r[k]
-            if rk > 0:
-                ak = a[k]
-                repel = two_u0 * rk / (ak * ak) * gauss[k]
-                stretch = rk - ak - r_a
-                attract = two_u1 * stretch if stretch > 0.0 else 0.0
-                f = (repel - attract) / rk
-            else:
-                f = 0.0
-            out[i[k], 0] += f * sep[k, 0]
-            out[i[k], 1] += f * sep[k, 1]
+        pair_sums(i, sep, r, a, gauss, two_u0, two_u1, r_a, start[c], start[c + 1], out)
     return out
 
 
