@@ -8,8 +8,7 @@ it. The loops are compiled with numba, cached on disk, so only the first run of 
 installation pays the compilation.
 
 The corner helpers ``_next`` and ``_prev`` are inlined into the loops of ``voronoi_kernels``
-and ``ghost_kernels`` too, and ``voronoi_kernels.with_ghosts`` calls
-``seam_kernels.periodic_images``. numba's disk cache notices edits to a function's own file
+and ``ghost_kernels`` too. numba's disk cache notices edits to a function's own file
 only: after changing one of these, delete the ``__pycache__`` beside these files, or their
 callers keep the old compiled code.
 """

@@ -36,6 +36,7 @@ import numpy as np
 from .. import parallel
 from ..errors import NumericalInstabilityError
 from . import delaunay_kernels, voronoi_kernels
+from .seam_kernels import periodic_images
 from .triangulation import circumcentres, delaunay_adjacency
 
 if TYPE_CHECKING:  # annotations only: the boundary imports this package's kernels
@@ -166,12 +167,13 @@ class Geometry:
         k = len(mesh.points)
         if hasattr(b, "ghost_images"):  # the island and the wound say which ghost images
             gext, gsrc = b.ghost_images(np.ascontiguousarray(g.points, dtype=np.float64))
-            ext, owner, ghost_index, tris, nbr, changed = voronoi_kernels.with_points(
-                mesh.points, mesh.source, gext, gsrc, mesh.triangles, mesh.neighbours)
         else:
-            ext, owner, ghost_index, tris, nbr, changed = voronoi_kernels.with_ghosts(
-                mesh.points, mesh.source, np.ascontiguousarray(g.points, dtype=np.float64),
-                float(b.height), float(b.margin), mesh.triangles, mesh.neighbours)
+            gext, gsrc = periodic_images(np.ascontiguousarray(g.points, dtype=np.float64),
+                                         float(b.height), float(b.margin))
+        copy = (voronoi_kernels.with_points_parallel if parallel.use(self.n)
+                else voronoi_kernels.with_points)
+        ext, owner, ghost_index, tris, nbr, changed = copy(
+            mesh.points, mesh.source, gext, gsrc, mesh.triangles, mesh.neighbours)
         m = len(mesh.triangles)
         made = -1
         if b.tessellation != "rebuild" and m:

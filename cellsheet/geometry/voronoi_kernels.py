@@ -14,7 +14,6 @@ import numpy as np
 from numba import njit, prange
 
 from .delaunay_kernels import _next, _prev
-from .seam_kernels import periodic_images
 
 
 @njit(cache=True)
@@ -47,12 +46,33 @@ def with_points(points, source, gext, gsrc, tris, nbr):
     return ext, owner, ghost_index, out_t, out_n, changed
 
 
-@njit(cache=True)
-def with_ghosts(points, source, ghosts, height, margin, tris, nbr):
-    """``with_points`` for the strip's ghosts and their images across the seam within
-    ``margin`` (``periodic_images``)."""
-    gext, gsrc = periodic_images(ghosts, height, margin)
-    return with_points(points, source, gext, gsrc, tris, nbr)
+@njit(cache=True, parallel=True)
+def with_points_parallel(points, source, gext, gsrc, tris, nbr):
+    """``with_points``, the copies one row per iteration, in parallel."""
+    k = points.shape[0]
+    total = k + gext.shape[0]
+    ext = np.empty((total, 2))
+    owner = np.empty(total, dtype=np.int64)
+    ghost_index = np.empty(total, dtype=np.int64)
+    for i in prange(k):
+        ext[i, 0] = points[i, 0]
+        ext[i, 1] = points[i, 1]
+        owner[i] = source[i]
+        ghost_index[i] = -1
+    for r in prange(gext.shape[0]):
+        ext[k + r, 0] = gext[r, 0]
+        ext[k + r, 1] = gext[r, 1]
+        owner[k + r] = -1
+        ghost_index[k + r] = gsrc[r]
+    m = tris.shape[0]
+    out_t = np.empty((m + 2 * (total - k), 3), dtype=np.int64)
+    out_n = np.empty_like(out_t)
+    for t in prange(m):
+        for c in range(3):
+            out_t[t, c] = tris[t, c]
+            out_n[t, c] = nbr[t, c]
+    changed = np.zeros(out_t.shape[0], dtype=np.bool_)
+    return ext, owner, ghost_index, out_t, out_n, changed
 
 
 @njit(cache=True)

@@ -91,6 +91,18 @@ def semi_implicit_update(position, velocity, motility, dv, dm, dt, with_motility
                 motility[c, d] = motility[c, d] + dm[c, d] * dt
 
 
+@njit(cache=True, parallel=True)
+def semi_implicit_update_parallel(position, velocity, motility, dv, dm, dt, with_motility):
+    """``semi_implicit_update``, one cell per iteration, in parallel."""
+    for c in prange(position.shape[0]):
+        for d in range(2):
+            v = velocity[c, d] + dv[c, d] * dt
+            velocity[c, d] = v
+            position[c, d] = position[c, d] + v * dt
+            if with_motility:
+                motility[c, d] = motility[c, d] + dm[c, d] * dt
+
+
 @njit(cache=True)
 def wall_near(position, x_min, x0):
     """Rows with x - x_min <= x0 (``wall``'s damping zone) and -|x - x_min| of each."""

@@ -29,9 +29,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from cellsheet import parallel
 from cellsheet.hooks import Rule, hookimpl
 
-from .fused import semi_implicit_update
+from .fused import semi_implicit_update, semi_implicit_update_parallel
 
 
 def _plain(*arrays) -> bool:
@@ -108,8 +109,9 @@ class SemiImplicitEuler(Rule):
             tissue["drift_prev"] = dv  # undone with the rest of the state if rejected
         x, v, m = tissue.position, tissue.velocity, tissue.motility
         if _plain(x, v, m, dv, dm):  # one compiled pass, the same numbers
-            semi_implicit_update(x, v, m, dv, v if dm is None else dm, float(dt),
-                                 dm is not None)
+            update = (semi_implicit_update_parallel if parallel.use(len(x))
+                      else semi_implicit_update)
+            update(x, v, m, dv, v if dm is None else dm, float(dt), dm is not None)
             tissue.position = x  # assigned, as ``+=`` on the attribute does (a Tissue
             if dm is not None:  # marks its geometry stale)
                 tissue.motility = m
