@@ -76,21 +76,9 @@ def with_points_parallel(points, source, gext, gsrc, tris, nbr):
 
 
 @njit(cache=True)
-def voronoi_cells(pts, tris, nbr, cc, n, frame0, frame1):
-    """Per-cell products for the first ``n`` points (rows frame0:frame1 are a far frame: a
-    cell that reaches it is open, like one on the hull).
-
-    Returns (areas (n,), moments (n, 2) about the particle, furthest vertex distance (n,, 0
-    for a cell in no triangle) and the vertex (n, 2), edge arrays grouped by source cell:
-    src, dst, length,
-    the first cell with an open star (-1 if none), the first cell in no triangle (-1)).
-
-    Each corner (t, k) of a cell p adds the two sub-triangles (p, mid(p,q), c_t) and
-    (p, c_t, mid(p,r)) with q, r the next and previous corners: summed over the star they give
-    the exact polygon area and first moment, obtuse triangles included. A cell's corners are
-    taken in the order of their q (by coordinates), so every sum is rounded the same way
-    whatever the numbering of points and triangles (a kept mesh and a fresh one agree to
-    the last bit)."""
+def corner_lists(tris, n):
+    """Each cell's corners (triangle, position), grouped by cell in triangle order: (the
+    offsets (n + 1,), the triangles, the positions, the first cell in no triangle or -1)."""
     m = tris.shape[0]
     count = np.zeros(n + 1, dtype=np.int64)
     for t in range(m):
@@ -116,6 +104,27 @@ def voronoi_cells(pts, tris, nbr, cc, n, frame0, frame1):
                 ct[fill[p]] = t
                 ck[fill[p]] = k
                 fill[p] += 1
+    return count, ct, ck, lost
+
+
+@njit(cache=True)
+def voronoi_cells(pts, tris, nbr, cc, n, frame0, frame1):
+    """Per-cell products for the first ``n`` points (rows frame0:frame1 are a far frame: a
+    cell that reaches it is open, like one on the hull).
+
+    Returns (areas (n,), moments (n, 2) about the particle, furthest vertex distance (n,, 0
+    for a cell in no triangle) and the vertex (n, 2), edge arrays grouped by source cell:
+    src, dst, length,
+    the first cell with an open star (-1 if none), the first cell in no triangle (-1)).
+
+    Each corner (t, k) of a cell p adds the two sub-triangles (p, mid(p,q), c_t) and
+    (p, c_t, mid(p,r)) with q, r the next and previous corners: summed over the star they give
+    the exact polygon area and first moment, obtuse triangles included. A cell's corners are
+    taken in the order of their q (by coordinates), so every sum is rounded the same way
+    whatever the numbering of points and triangles (a kept mesh and a fresh one agree to
+    the last bit)."""
+    count, ct, ck, lost = corner_lists(tris, n)
+    e = count[n]
     area = np.zeros(n)
     mom = np.zeros((n, 2))
     far = np.full(n, -1.0)
@@ -291,32 +300,11 @@ def voronoi_cells_parallel(pts, tris, nbr, cc, n, frame0, frame1, chunk):
     """``voronoi_cells`` with the loop over cells split into chunks of ``chunk`` cells run
     in parallel: each cell's star is sorted and summed by one thread, exactly as the serial
     kernel does it, so every output is the same to the last bit (and the open cell reported
-    is the first one, as there). The corner lists are built serially (a scatter)."""
-    m = tris.shape[0]
-    count = np.zeros(n + 1, dtype=np.int64)
-    for t in range(m):
-        for k in range(3):
-            p = tris[t, k]
-            if p < n:
-                count[p + 1] += 1
-    lost = -1
-    for p in range(n):
-        if count[p + 1] == 0:
-            lost = p
-            break
-    for p in range(n):
-        count[p + 1] += count[p]
+    is the first one, as there). The corner lists are built serially (``corner_lists``: a
+    scatter in triangle order; built in parallel by walking each cell's star it took four
+    times longer, the walks reading the triangles out of order)."""
+    count, ct, ck, lost = corner_lists(tris, n)
     e = count[n]
-    ct = np.empty(e, dtype=np.int64)
-    ck = np.empty(e, dtype=np.int64)
-    fill = count[:n].copy()
-    for t in range(m):
-        for k in range(3):
-            p = tris[t, k]
-            if p < n:
-                ct[fill[p]] = t
-                ck[fill[p]] = k
-                fill[p] += 1
     area = np.empty(n)
     mom = np.empty((n, 2))
     far = np.empty(n)
