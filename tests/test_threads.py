@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 import cellsheet
 from cellsheet import Boundary, parallel
 from cellsheet.errors import SceneError
-from cellsheet.geometry import Geometry, delaunay_kernels, voronoi_kernels
+from cellsheet.geometry import Geometry, delaunay_kernels, seam_kernels, voronoi_kernels
 from cellsheet.geometry.tracking import MeshTracker
 from cellsheet_rules import fused
 from cellsheet_rules import kernels as rule_kernels
@@ -376,3 +376,34 @@ def test_copies_and_updates(seed, n, with_motility):
     fused.semi_implicit_update_parallel(*b, 0.01, with_motility)
     for x, y in zip(a, b):
         np.testing.assert_array_equal(y, x)
+
+
+@PROPERTY
+@given(seed=seeds, chunk=chunks)
+def test_output_order(seed, chunk):
+    """The kept mesh's relabelling into output rows, on a moved strip with seam images."""
+    geo = _geometry(seed)
+    tracker = geo.tracker
+    n = geo.n
+    args = (tracker._src, tracker._wind, n, tracker._pts, tracker._tris)
+    for w, g in zip(seam_kernels.output_order(*args),
+                    seam_kernels.output_order_parallel(*args)):
+        np.testing.assert_array_equal(g, w)
+
+
+@PROPERTY
+@given(seed=seeds, shake=st.floats(0.0, 0.5), wrap=st.integers(0, 5), chunk=chunks)
+def test_follow_copies(seed, shake, wrap, chunk):
+    """The kept mesh's copies followed to moved cells (some through the seam): the serial
+    kernel's windings, positions, missing copies and counts."""
+    geo = _geometry(seed)
+    tracker, b = geo.tracker, geo.boundary
+    rng = np.random.default_rng(seed)
+    moved = geo.positions + rng.normal(0.0, shake, geo.positions.shape)
+    moved[rng.permutation(geo.n)[:wrap], 1] += b.height * 0.9  # jumps across the seam
+    b.wrap(moved)
+    args = (moved, tracker._last_y, tracker._src, tracker._wind, b.height, b.margin,
+            *tracker._inner)
+    for w, g in zip(seam_kernels.follow_copies(*args),
+                    seam_kernels.follow_copies_parallel(*args, chunk)):
+        np.testing.assert_array_equal(g, w)

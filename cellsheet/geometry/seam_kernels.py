@@ -6,7 +6,7 @@ needs, the images themselves, and the kept mesh's bookkeeping of them from step 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 
 @njit(cache=True)
@@ -64,21 +64,33 @@ def follow_copies(positions, last_y, src, wind, h, margin, inner_lo, inner_hi):
     moved copies (K, 2), missing cells, their windings, stale copies (kept but no longer
     needed), the largest |winding|, a copy left the box [inner_lo, inner_hi])."""
     n = positions.shape[0]
-    n_old = last_y.shape[0]
     k = src.shape[0]
-    delta = np.zeros(n_old, dtype=np.int64)
-    for c in range(n_old):
-        jump = positions[c, 1] - last_y[c]
-        if abs(jump) > 0.5 * h:
-            delta[c] = -1 if jump > 0.0 else 1
     new_wind = np.empty(k, dtype=np.int64)
     moved = np.empty((k, 2))
+    present = np.zeros((n, 3), dtype=np.bool_)  # which of windings -1, 0, 1 each cell has
+    widest, outside = _move_copies(0, k, positions, last_y, src, wind, h, inner_lo,
+                                   inner_hi, new_wind, moved, present)
+    return _missing_copies(positions, h, margin, present, k, new_wind, moved, widest,
+                           outside)
+
+
+@njit(cache=True)
+def _move_copies(c0, c1, positions, last_y, src, wind, h, inner_lo, inner_hi, new_wind, moved,
+                 present):
+    """``follow_copies``' copies c0:c1 moved: their windings (a cell whose y jumped by more
+    than half the strip height wrapped) and positions, marked in ``present``; returns (the
+    largest |winding|, whether a copy left the box)."""
+    n_old = last_y.shape[0]
     outside = False
     widest = 0
-    present = np.zeros((n, 3), dtype=np.bool_)  # which of windings -1, 0, 1 each cell has
-    for c in range(k):
+    for c in range(c0, c1):
         s = src[c]
-        w = wind[c] + (delta[s] if s < n_old else 0)
+        delta = 0
+        if s < n_old:
+            jump = positions[s, 1] - last_y[s]
+            if abs(jump) > 0.5 * h:
+                delta = -1 if jump > 0.0 else 1
+        w = wind[c] + delta
         new_wind[c] = w
         x = positions[s, 0]
         y = positions[s, 1] + w * h
@@ -89,6 +101,34 @@ def follow_copies(positions, last_y, src, wind, h, margin, inner_lo, inner_hi):
         widest = max(widest, abs(w))
         if abs(w) <= 1:
             present[s, w + 1] = True
+    return widest, outside
+
+
+@njit(cache=True, parallel=True)
+def follow_copies_parallel(positions, last_y, src, wind, h, margin, inner_lo, inner_hi, chunk):
+    """``follow_copies``, the copies moved in chunks of ``chunk`` in parallel (each alone; the
+    largest winding and the box check combined over the chunks), the missing ones listed
+    serially."""
+    n = positions.shape[0]
+    k = src.shape[0]
+    new_wind = np.empty(k, dtype=np.int64)
+    moved = np.empty((k, 2))
+    present = np.zeros((n, 3), dtype=np.bool_)
+    chunks = (k + chunk - 1) // chunk
+    widest = np.zeros(max(chunks, 1), dtype=np.int64)
+    outside = np.zeros(max(chunks, 1), dtype=np.bool_)
+    for c in prange(chunks):
+        widest[c], outside[c] = _move_copies(c * chunk, min(k, (c + 1) * chunk), positions,
+                                             last_y, src, wind, h, inner_lo, inner_hi,
+                                             new_wind, moved, present)
+    return _missing_copies(positions, h, margin, present, k, new_wind, moved, widest.max(),
+                           outside.any())
+
+
+@njit(cache=True)
+def _missing_copies(positions, h, margin, present, k, new_wind, moved, widest, outside):
+    """``follow_copies``' result: the copies the strip needs (``seam_copies``) that are not
+    ``present``, in that order, and the count of stale ones."""
     need_src, need_wind = seam_copies(positions, h, margin)
     missing = 0
     for r in range(need_src.shape[0]):
@@ -107,6 +147,45 @@ def follow_copies(positions, last_y, src, wind, h, margin, inner_lo, inner_hi):
 
 
 @njit(cache=True)
+def _output_rows(src, wind, n, total):
+    """``output_order``'s tracked point of each output row."""
+    order = np.empty(total, dtype=np.int64)
+    j = n
+    for c in range(src.shape[0]):
+        if wind[c] == 0:
+            order[src[c]] = c
+        else:
+            order[j] = c
+            j += 1
+    for c in range(src.shape[0], total):
+        order[c] = c
+    return order
+
+
+@njit(cache=True, parallel=True)
+def output_order_parallel(src, wind, n, pts, tris):
+    """``output_order``: its rows found serially (a running count of the images), the points
+    and triangles relabelled one row per iteration, in parallel."""
+    k = src.shape[0]
+    total = pts.shape[0]
+    order = _output_rows(src, wind, n, total)
+    label = np.empty(total, dtype=np.int64)
+    out_pts = np.empty((total, 2))
+    source = np.empty(total, dtype=np.int64)
+    for r in prange(total):
+        c = order[r]
+        label[c] = r
+        out_pts[r, 0] = pts[c, 0]
+        out_pts[r, 1] = pts[c, 1]
+        source[r] = src[c] if c < k else -1
+    out_tris = np.empty_like(tris)
+    for t in prange(tris.shape[0]):
+        for i in range(3):
+            out_tris[t, i] = label[tris[t, i]]
+    return label, out_pts, source, out_tris
+
+
+@njit(cache=True)
 def output_order(src, wind, n, pts, tris):
     """The tracked mesh in output order: the copy of each cell inside the strip first, in
     row order, then the other images in tracked order, then the fixed points (rows from
@@ -114,16 +193,7 @@ def output_order(src, wind, n, pts, tris):
     cells (-1 for fixed points) and the triangles, all in output rows)."""
     k = src.shape[0]
     total = pts.shape[0]
-    order = np.empty(total, dtype=np.int64)
-    j = n
-    for c in range(k):
-        if wind[c] == 0:
-            order[src[c]] = c
-        else:
-            order[j] = c
-            j += 1
-    for c in range(k, total):
-        order[c] = c
+    order = _output_rows(src, wind, n, total)
     label = np.empty(total, dtype=np.int64)
     out_pts = np.empty((total, 2))
     source = np.full(total, -1, dtype=np.int64)

@@ -21,7 +21,8 @@ import numpy as np
 from .cell_mesh import CellMesh
 from .. import parallel
 from .delaunay_kernels import insert_points, repair, repair_parallel, sort_triangles
-from .seam_kernels import follow_copies, output_order, same_prefix, seam_copies
+from .seam_kernels import (follow_copies, follow_copies_parallel, output_order,
+                           output_order_parallel, same_prefix, seam_copies)
 from .triangulation import delaunay_adjacency
 
 
@@ -47,13 +48,14 @@ class MeshTracker:
         if not self._update(positions, ids) or np.count_nonzero(self._wind == 0) != n:
             self._rebuild(positions, ids)
         k = len(self._src)
+        relabel = output_order_parallel if parallel.use(n) else output_order
         if self._unsorted > self.RESORT_FRACTION * len(self._tris):
             # keep the triangles in the order the per-cell pass reads them: by their first
             # corner in output rows
-            label = output_order(self._src, self._wind, n, self._pts, self._tris)[0]
+            label = relabel(self._src, self._wind, n, self._pts, self._tris)[0]
             self._tris, self._nbr = sort_triangles(self._tris, self._nbr, label)
             self._unsorted = 0
-        _, pts, source, tris = output_order(self._src, self._wind, n, self._pts, self._tris)
+        _, pts, source, tris = relabel(self._src, self._wind, n, self._pts, self._tris)
         return CellMesh(pts, source, tris, self._nbr.copy(), (k, len(pts)))
 
     def _required(self, positions: np.ndarray):
@@ -93,9 +95,11 @@ class MeshTracker:
             return False
         b = self.boundary
         k = len(self._src)
+        args = (positions, self._last_y, self._src, self._wind, b.height, b.margin,
+                *self._inner)
         (self._wind, moved, add_src, add_wind, stale, widest,
-         outside) = follow_copies(positions, self._last_y, self._src, self._wind, b.height,
-                                  b.margin, *self._inner)
+         outside) = (follow_copies_parallel(*args, parallel.CHUNK) if parallel.use(n)
+                     else follow_copies(*args))
         if outside or widest > 6:  # near the anchors; a copy that went round and round
             return False
         if stale > self.STALE_FRACTION * max(n, 1):
