@@ -385,7 +385,7 @@ def test_output_order(seed, chunk):
     geo = _geometry(seed)
     tracker = geo.tracker
     n = geo.n
-    args = (tracker._src, tracker._wind, n, tracker._pts, tracker._tris)
+    args = (tracker._src, tracker._wind, n, tracker._pts, tracker._tris, tracker._nbr)
     for w, g in zip(seam_kernels.output_order(*args),
                     seam_kernels.output_order_parallel(*args)):
         np.testing.assert_array_equal(g, w)

@@ -163,7 +163,7 @@ def _output_rows(src, wind, n, total):
 
 
 @njit(cache=True, parallel=True)
-def output_order_parallel(src, wind, n, pts, tris):
+def output_order_parallel(src, wind, n, pts, tris, nbr):
     """``output_order``: its rows found serially (a running count of the images), the points
     and triangles relabelled one row per iteration, in parallel."""
     k = src.shape[0]
@@ -179,18 +179,22 @@ def output_order_parallel(src, wind, n, pts, tris):
         out_pts[r, 1] = pts[c, 1]
         source[r] = src[c] if c < k else -1
     out_tris = np.empty_like(tris)
+    out_nbr = np.empty_like(nbr)
     for t in prange(tris.shape[0]):
         for i in range(3):
             out_tris[t, i] = label[tris[t, i]]
-    return label, out_pts, source, out_tris
+            out_nbr[t, i] = nbr[t, i]
+    return label, out_pts, source, out_tris, out_nbr
 
 
 @njit(cache=True)
-def output_order(src, wind, n, pts, tris):
+def output_order(src, wind, n, pts, tris, nbr):
     """The tracked mesh in output order: the copy of each cell inside the strip first, in
     row order, then the other images in tracked order, then the fixed points (rows from
     ``len(src)``). Returns (label: output row of each tracked point, the points, their
-    cells (-1 for fixed points) and the triangles, all in output rows)."""
+    cells (-1 for fixed points) and the triangles, all in output rows, and a copy of the
+    adjacency ``nbr``, made in the same pass: the mesh handed out must not change when the
+    tracker repairs its own next step, in place)."""
     k = src.shape[0]
     total = pts.shape[0]
     order = _output_rows(src, wind, n, total)
@@ -205,10 +209,12 @@ def output_order(src, wind, n, pts, tris):
         if c < k:
             source[r] = src[c]
     out_tris = np.empty_like(tris)
+    out_nbr = np.empty_like(nbr)
     for t in range(tris.shape[0]):
         for i in range(3):
             out_tris[t, i] = label[tris[t, i]]
-    return label, out_pts, source, out_tris
+            out_nbr[t, i] = nbr[t, i]
+    return label, out_pts, source, out_tris, out_nbr
 
 
 @njit(cache=True)

@@ -52,11 +52,12 @@ class MeshTracker:
         if self._unsorted > self.RESORT_FRACTION * len(self._tris):
             # keep the triangles in the order the per-cell pass reads them: by their first
             # corner in output rows
-            label = relabel(self._src, self._wind, n, self._pts, self._tris)[0]
+            label = relabel(self._src, self._wind, n, self._pts, self._tris, self._nbr)[0]
             self._tris, self._nbr = sort_triangles(self._tris, self._nbr, label)
             self._unsorted = 0
-        _, pts, source, tris = relabel(self._src, self._wind, n, self._pts, self._tris)
-        return CellMesh(pts, source, tris, self._nbr.copy(), (k, len(pts)))
+        _, pts, source, tris, nbr = relabel(self._src, self._wind, n, self._pts, self._tris,
+                                            self._nbr)
+        return CellMesh(pts, source, tris, nbr, (k, len(pts)))
 
     def _required(self, positions: np.ndarray):
         """(cell, winding) of every copy the strip needs: each cell, and its image across the
