@@ -407,3 +407,32 @@ def test_follow_copies(seed, shake, wrap, chunk):
     for w, g in zip(seam_kernels.follow_copies(*args),
                     seam_kernels.follow_copies_parallel(*args, chunk)):
         np.testing.assert_array_equal(g, w)
+
+
+@PROPERTY
+@given(seed=seeds, extra=st.integers(0, 3))
+def test_per_row_loops_cut_into_many_tasks(seed, extra):
+    """The per-edge and per-row twins whose tasks are a fixed number of rows (4096: more
+    than the small sheets above have), on lists long enough to be cut several times."""
+    rng = np.random.default_rng(seed)
+    n = 3 * rule_kernels.EDGES + extra
+    i = np.sort(rng.integers(0, n, 2 * n))
+    sep = rng.normal(0.0, 3.0, (len(i), 2))
+    areas = rng.uniform(-1.0, 20.0, n)
+    a_cell = np.sqrt(np.maximum(areas, 0.0) / np.pi)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for w, g in zip(fused.pair_exponent(i, sep, areas),
+                        fused.pair_exponent_parallel(i, sep, areas)):
+            np.testing.assert_array_equal(g, w)
+        for w, g in zip(rule_kernels._pair_exponent(i, sep, a_cell),
+                        rule_kernels._pair_exponent_parallel(i, sep, a_cell)):
+            np.testing.assert_array_equal(g, w)
+    k = n + n // 3
+    src = np.concatenate([rng.permutation(n), rng.integers(0, n, k - n)])
+    wind = np.concatenate([np.zeros(n, dtype=np.int64), rng.choice([-1, 1], k - n)])
+    pts = rng.normal(size=(k + 7, 2))
+    tris = rng.integers(0, k + 7, (2 * k, 3))
+    nbr = rng.integers(-1, 2 * k, (2 * k, 3))
+    for w, g in zip(seam_kernels.output_order(src, wind, n, pts, tris, nbr),
+                    seam_kernels.output_order_parallel(src, wind, n, pts, tris, nbr)):
+        np.testing.assert_array_equal(g, w)

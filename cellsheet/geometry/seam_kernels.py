@@ -8,6 +8,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+_ROWS = 4096  # rows per parallel task of the relabelling (each row alone: any split)
+
 
 @njit(cache=True)
 def seam_copies(points, height, margin):
@@ -165,25 +167,21 @@ def _output_rows(src, wind, n, total):
 @njit(cache=True, parallel=True)
 def output_order_parallel(src, wind, n, pts, tris, nbr):
     """``output_order``: its rows found serially (a running count of the images), the points
-    and triangles relabelled one row per iteration, in parallel."""
-    k = src.shape[0]
+    and triangles relabelled in chunks of rows, in parallel."""
     total = pts.shape[0]
     order = _output_rows(src, wind, n, total)
     label = np.empty(total, dtype=np.int64)
     out_pts = np.empty((total, 2))
     source = np.empty(total, dtype=np.int64)
-    for r in prange(total):
-        c = order[r]
-        label[c] = r
-        out_pts[r, 0] = pts[c, 0]
-        out_pts[r, 1] = pts[c, 1]
-        source[r] = src[c] if c < k else -1
+    for c in prange((total + _ROWS - 1) // _ROWS):
+        _relabel_points(c * _ROWS, min(total, (c + 1) * _ROWS), order, src, pts, label,
+                        out_pts, source)
     out_tris = np.empty_like(tris)
     out_nbr = np.empty_like(nbr)
-    for t in prange(tris.shape[0]):
-        for i in range(3):
-            out_tris[t, i] = label[tris[t, i]]
-            out_nbr[t, i] = nbr[t, i]
+    m = tris.shape[0]
+    for c in prange((m + _ROWS - 1) // _ROWS):
+        _relabel_triangles(c * _ROWS, min(m, (c + 1) * _ROWS), label, tris, nbr, out_tris,
+                           out_nbr)
     return label, out_pts, source, out_tris, out_nbr
 
 
@@ -195,26 +193,37 @@ def output_order(src, wind, n, pts, tris, nbr):
     cells (-1 for fixed points) and the triangles, all in output rows, and a copy of the
     adjacency ``nbr``, made in the same pass: the mesh handed out must not change when the
     tracker repairs its own next step, in place)."""
-    k = src.shape[0]
     total = pts.shape[0]
     order = _output_rows(src, wind, n, total)
     label = np.empty(total, dtype=np.int64)
     out_pts = np.empty((total, 2))
-    source = np.full(total, -1, dtype=np.int64)
-    for r in range(total):
+    source = np.empty(total, dtype=np.int64)
+    _relabel_points(0, total, order, src, pts, label, out_pts, source)
+    out_tris = np.empty_like(tris)
+    out_nbr = np.empty_like(nbr)
+    _relabel_triangles(0, tris.shape[0], label, tris, nbr, out_tris, out_nbr)
+    return label, out_pts, source, out_tris, out_nbr
+
+
+@njit(cache=True)
+def _relabel_points(r0, r1, order, src, pts, label, out_pts, source):
+    """``output_order``'s rows r0:r1: each point's output row, position and cell."""
+    k = src.shape[0]
+    for r in range(r0, r1):
         c = order[r]
         label[c] = r
         out_pts[r, 0] = pts[c, 0]
         out_pts[r, 1] = pts[c, 1]
-        if c < k:
-            source[r] = src[c]
-    out_tris = np.empty_like(tris)
-    out_nbr = np.empty_like(nbr)
-    for t in range(tris.shape[0]):
+        source[r] = src[c] if c < k else -1
+
+
+@njit(cache=True)
+def _relabel_triangles(t0, t1, label, tris, nbr, out_tris, out_nbr):
+    """``output_order``'s triangles t0:t1 in output rows, and their adjacency copied."""
+    for t in range(t0, t1):
         for i in range(3):
             out_tris[t, i] = label[tris[t, i]]
             out_nbr[t, i] = nbr[t, i]
-    return label, out_pts, source, out_tris, out_nbr
 
 
 @njit(cache=True)

@@ -392,12 +392,26 @@ def run_starts(i, chunk):
     chunks = (e + chunk - 1) // chunk
     start = np.empty(chunks + 1, dtype=np.int64)
     for c in range(chunks):
-        s = c * chunk
-        while 0 < s < e and i[s] == i[s - 1]:
-            s += 1
-        start[c] = s
+        start[c] = _run_start(i, c * chunk)
+    return _swallowed(start, e)
+
+
+@njit(cache=True)
+def _run_start(i, s):
+    """The first edge at or after ``s`` that starts a cell's run."""
+    e = i.shape[0]
+    while 0 < s < e and i[s] == i[s - 1]:
+        s += 1
+    return s
+
+
+@njit(cache=True)
+def _swallowed(start, e):
+    """``start`` closed by ``e``, each start moved back to the next one where a run longer
+    than a chunk swallowed it."""
+    chunks = start.shape[0] - 1
     start[chunks] = e
-    for c in range(chunks - 1, -1, -1):  # a run longer than a chunk swallows the next start
+    for c in range(chunks - 1, -1, -1):
         if start[c] > start[c + 1]:
             start[c] = start[c + 1]
     return start
@@ -419,15 +433,8 @@ def run_starts_parallel(i, chunk):
         return np.empty(0, dtype=np.int64)
     start = np.empty(chunks + 1, dtype=np.int64)
     for c in prange(chunks):
-        s = c * chunk
-        while 0 < s < e and i[s] == i[s - 1]:
-            s += 1
-        start[c] = s
-    start[chunks] = e
-    for c in range(chunks - 1, -1, -1):  # a run longer than a chunk swallows the next start
-        if start[c] > start[c + 1]:
-            start[c] = start[c + 1]
-    return start
+        start[c] = _run_start(i, c * chunk)
+    return _swallowed(start, e)
 
 
 @njit(cache=True, parallel=True)

@@ -23,7 +23,7 @@ from numba import njit, prange
 from cellsheet import parallel
 from cellsheet.geometry.voronoi_kernels import difference_sums
 
-from .kernels import pair_sums
+from .kernels import EDGES, pair_exponents, pair_sums
 
 
 # term codes, in the order a rule's term is added
@@ -35,46 +35,37 @@ _EMPTY_2 = np.zeros((0, 2))
 _NO_EDGES = np.zeros(1, dtype=np.int64)  # chunk bounds of an empty edge list: no chunk
 
 
-@njit(cache=True, error_model="numpy")  # IEEE division, as numpy
-def pair_exponent(i, sep, areas):
-    """``kernels._pair_exponent`` of a(A) = √(max(A, 0)/π), the radius computed here as
-    ``pair_force_sum`` does with numpy (max propagates NaN; √ and / are correctly rounded)."""
-    e = i.shape[0]
-    a_cell = np.empty(areas.shape[0])
-    for c in range(areas.shape[0]):
+@njit(cache=True, error_model="numpy")
+def _radii(areas, c0, c1, a_cell):
+    """a(A) = √(max(A, 0)/π) of cells c0:c1, as ``pair_force_sum`` computes it with numpy
+    (max propagates NaN; √ and / are correctly rounded)."""
+    for c in range(c0, c1):
         x = areas[c]
         a_cell[c] = np.sqrt((x if (x >= 0.0 or x != x) else 0.0) / np.pi)
-    r = np.empty(e)
-    a = np.empty(e)
-    arg = np.empty(e)
-    for k in range(e):
-        rk = np.hypot(sep[k, 0], sep[k, 1])
-        ak = a_cell[i[k]]
-        q = rk / ak
-        r[k] = rk
-        a[k] = ak
-        arg[k] = -(q * q)
+
+
+@njit(cache=True, error_model="numpy")  # IEEE division, as numpy
+def pair_exponent(i, sep, areas):
+    """``kernels._pair_exponent`` of a(A) = √(max(A, 0)/π) (``_radii``)."""
+    e = i.shape[0]
+    a_cell = np.empty(areas.shape[0])
+    _radii(areas, 0, areas.shape[0], a_cell)
+    r, a, arg = np.empty(e), np.empty(e), np.empty(e)
+    pair_exponents(i, sep, a_cell, 0, e, r, a, arg)
     return r, a, arg
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def pair_exponent_parallel(i, sep, areas):
-    """``pair_exponent``, one cell, then one edge per iteration, in parallel."""
+    """``pair_exponent``, chunks of cells, then of edges, in parallel."""
     e = i.shape[0]
-    a_cell = np.empty(areas.shape[0])
-    for c in prange(areas.shape[0]):
-        x = areas[c]
-        a_cell[c] = np.sqrt((x if (x >= 0.0 or x != x) else 0.0) / np.pi)
-    r = np.empty(e)
-    a = np.empty(e)
-    arg = np.empty(e)
-    for k in prange(e):
-        rk = np.hypot(sep[k, 0], sep[k, 1])
-        ak = a_cell[i[k]]
-        q = rk / ak
-        r[k] = rk
-        a[k] = ak
-        arg[k] = -(q * q)
+    n = areas.shape[0]
+    a_cell = np.empty(n)
+    for c in prange((n + EDGES - 1) // EDGES):
+        _radii(areas, c * EDGES, min(n, (c + 1) * EDGES), a_cell)
+    r, a, arg = np.empty(e), np.empty(e), np.empty(e)
+    for c in prange((e + EDGES - 1) // EDGES):
+        pair_exponents(i, sep, a_cell, c * EDGES, min(e, (c + 1) * EDGES), r, a, arg)
     return r, a, arg
 
 

@@ -16,20 +16,27 @@ from cellsheet import parallel
 from cellsheet.geometry.voronoi_kernels import run_starts
 
 
+EDGES = 4096  # edges per parallel task of the per-edge loops (each edge alone: any split)
+
+
 @njit(cache=True, error_model="numpy")  # IEEE division, as numpy
-def _pair_exponent(i, sep, a_cell):
-    """Per edge: distance r, the repulsive scale a of the cell i, and -(r/a)²."""
-    e = i.shape[0]
-    r = np.empty(e)
-    a = np.empty(e)
-    arg = np.empty(e)
-    for k in range(e):
+def pair_exponents(i, sep, a_cell, k0, k1, r, a, arg):
+    """Edges k0:k1: distance r, the repulsive scale a of the cell i, and -(r/a)²."""
+    for k in range(k0, k1):
         rk = np.hypot(sep[k, 0], sep[k, 1])
         ak = a_cell[i[k]]
         q = rk / ak
         r[k] = rk
         a[k] = ak
         arg[k] = -(q * q)
+
+
+@njit(cache=True, error_model="numpy")  # IEEE division, as numpy
+def _pair_exponent(i, sep, a_cell):
+    """Per edge: distance r, the repulsive scale a of the cell i, and -(r/a)²."""
+    e = i.shape[0]
+    r, a, arg = np.empty(e), np.empty(e), np.empty(e)
+    pair_exponents(i, sep, a_cell, 0, e, r, a, arg)
     return r, a, arg
 
 
@@ -62,18 +69,11 @@ def _pair_sum(i, sep, r, a, gauss, two_u0, two_u1, r_a, n):
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def _pair_exponent_parallel(i, sep, a_cell):
-    """``_pair_exponent``, one edge per iteration, in parallel."""
+    """``_pair_exponent``, chunks of edges in parallel."""
     e = i.shape[0]
-    r = np.empty(e)
-    a = np.empty(e)
-    arg = np.empty(e)
-    for k in prange(e):
-        rk = np.hypot(sep[k, 0], sep[k, 1])
-        ak = a_cell[i[k]]
-        q = rk / ak
-        r[k] = rk
-        a[k] = ak
-        arg[k] = -(q * q)
+    r, a, arg = np.empty(e), np.empty(e), np.empty(e)
+    for c in prange((e + EDGES - 1) // EDGES):
+        pair_exponents(i, sep, a_cell, c * EDGES, min(e, (c + 1) * EDGES), r, a, arg)
     return r, a, arg
 
 
