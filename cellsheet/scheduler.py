@@ -987,6 +987,7 @@ class Simulation:
         if not self._finished:
             self._finished = True
             self._whole("cellsheet_finish", sim=self)
+            heap.release()  # the freed heap back to the kernel (run.reuse_memory kept it)
 
     def __enter__(self):
         return self

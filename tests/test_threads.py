@@ -246,7 +246,8 @@ def test_pair_force(seed, n, chunk, grouped):
     with np.errstate(divide="ignore", invalid="ignore"):
         r, a, arg = rule_kernels._pair_exponent(i, sep, a_cell)
         want = rule_kernels._pair_sum(i, sep, r, a, np.exp(arg), 2 * 2.5, 2 * 0.7, 0.3, n)
-        for w, g in zip((r, a, arg), rule_kernels._pair_exponent_parallel(i, sep, a_cell)):
+        for w, g in zip((r, a, arg), rule_kernels._pair_exponent_parallel(i, sep, a_cell,
+                                                                           chunk)):
             np.testing.assert_array_equal(g, w)
         with threaded(chunk):
             got = rule_kernels.pair_force_sum(i, sep, areas, 2.5, 0.7, 0.3, n)
@@ -342,7 +343,7 @@ def test_fused_drift_passes(seed, n, chunk, order, used):
     velocity, motility, position, eta, front = (rng.normal(size=(n, 2)) for _ in range(5))
     with np.errstate(divide="ignore", invalid="ignore"):
         serial = fused.pair_exponent(i, sep, areas)
-        for w, g in zip(serial, fused.pair_exponent_parallel(i, sep, areas)):
+        for w, g in zip(serial, fused.pair_exponent_parallel(i, sep, areas, chunk)):
             np.testing.assert_array_equal(g, w)
         r, a, arg = serial
         gauss = np.exp(arg)
@@ -381,13 +382,13 @@ def test_copies_and_updates(seed, n, with_motility):
 @PROPERTY
 @given(seed=seeds, chunk=chunks)
 def test_output_order(seed, chunk):
-    """The kept mesh's relabelling into output rows, on a moved strip with seam images."""
+    """The kept mesh's relabelling into output rows, on a strip with seam images."""
     geo = _geometry(seed)
     tracker = geo.tracker
     n = geo.n
     args = (tracker._src, tracker._wind, n, tracker._pts, tracker._tris, tracker._nbr)
     for w, g in zip(seam_kernels.output_order(*args),
-                    seam_kernels.output_order_parallel(*args)):
+                    seam_kernels.output_order_parallel(*args, chunk)):
         np.testing.assert_array_equal(g, w)
 
 
@@ -410,22 +411,22 @@ def test_follow_copies(seed, shake, wrap, chunk):
 
 
 @PROPERTY
-@given(seed=seeds, extra=st.integers(0, 3))
-def test_per_row_loops_cut_into_many_tasks(seed, extra):
-    """The per-edge and per-row twins whose tasks are a fixed number of rows (4096: more
-    than the small sheets above have), on lists long enough to be cut several times."""
+@given(seed=seeds, extra=st.integers(0, 3), chunk=st.integers(1, 5000))
+def test_per_row_loops_on_long_lists(seed, extra, chunk):
+    """The per-edge and per-row twins on lists of thousands of rows, cut into tasks of any
+    size (one row to more than the list)."""
     rng = np.random.default_rng(seed)
-    n = 3 * rule_kernels.EDGES + extra
+    n = 3 * 4096 + extra
     i = np.sort(rng.integers(0, n, 2 * n))
     sep = rng.normal(0.0, 3.0, (len(i), 2))
     areas = rng.uniform(-1.0, 20.0, n)
     a_cell = np.sqrt(np.maximum(areas, 0.0) / np.pi)
     with np.errstate(divide="ignore", invalid="ignore"):
         for w, g in zip(fused.pair_exponent(i, sep, areas),
-                        fused.pair_exponent_parallel(i, sep, areas)):
+                        fused.pair_exponent_parallel(i, sep, areas, chunk)):
             np.testing.assert_array_equal(g, w)
         for w, g in zip(rule_kernels._pair_exponent(i, sep, a_cell),
-                        rule_kernels._pair_exponent_parallel(i, sep, a_cell)):
+                        rule_kernels._pair_exponent_parallel(i, sep, a_cell, chunk)):
             np.testing.assert_array_equal(g, w)
     k = n + n // 3
     src = np.concatenate([rng.permutation(n), rng.integers(0, n, k - n)])
@@ -434,5 +435,34 @@ def test_per_row_loops_cut_into_many_tasks(seed, extra):
     tris = rng.integers(0, k + 7, (2 * k, 3))
     nbr = rng.integers(-1, 2 * k, (2 * k, 3))
     for w, g in zip(seam_kernels.output_order(src, wind, n, pts, tris, nbr),
-                    seam_kernels.output_order_parallel(src, wind, n, pts, tris, nbr)):
+                    seam_kernels.output_order_parallel(src, wind, n, pts, tris, nbr,
+                                                       chunk)):
         np.testing.assert_array_equal(g, w)
+
+
+@pytest.mark.parametrize("scene, sets", [
+    ("examples/hexanematic.toml", ["initial.columns=10", "initial.rows=12",
+                                   "rules.area_gate.R_d=3.0",
+                                   "rules.division_timer.initial_max=0.05"]),
+    ("examples/island.toml", ["initial.radius=30"]),
+    ("examples/wound.toml", []),
+])
+def test_every_geometry_is_the_same_threaded_in_small_chunks(scene, sets):
+    """The strip, the island and the wound with every parallel kernel taken and cut into
+    tasks of 37 rows (so every chunk boundary of every twin falls inside the sheet): the
+    same state, bit for bit, at 1 and 2 threads."""
+    if parallel.available() < 2:
+        pytest.skip("numba offers one thread here")
+    hashes = {}
+    before = parallel.threads()
+    try:
+        for n in (1, 2):
+            sim = cellsheet.Simulation(cellsheet.load_scene(
+                scene, sets + ["output.path=''", f"run.threads={n}"]))
+            with threaded(37):
+                parallel.set_threads(n)
+                sim.run(15)
+            hashes[n] = _state_hash(sim)
+    finally:
+        parallel.set_threads(before)
+    assert hashes[1] == hashes[2]

@@ -8,8 +8,6 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-_ROWS = 4096  # rows per parallel task of the relabelling (each row alone: any split)
-
 
 @njit(cache=True)
 def seam_copies(points, height, margin):
@@ -165,22 +163,22 @@ def _output_rows(src, wind, n, total):
 
 
 @njit(cache=True, parallel=True)
-def output_order_parallel(src, wind, n, pts, tris, nbr):
+def output_order_parallel(src, wind, n, pts, tris, nbr, chunk):
     """``output_order``: its rows found serially (a running count of the images), the points
-    and triangles relabelled in chunks of rows, in parallel."""
+    and triangles relabelled in chunks of ``chunk`` rows, in parallel."""
     total = pts.shape[0]
     order = _output_rows(src, wind, n, total)
     label = np.empty(total, dtype=np.int64)
     out_pts = np.empty((total, 2))
     source = np.empty(total, dtype=np.int64)
-    for c in prange((total + _ROWS - 1) // _ROWS):
-        _relabel_points(c * _ROWS, min(total, (c + 1) * _ROWS), order, src, pts, label,
+    for c in prange((total + chunk - 1) // chunk):
+        _relabel_points(c * chunk, min(total, (c + 1) * chunk), order, src, pts, label,
                         out_pts, source)
     out_tris = np.empty_like(tris)
     out_nbr = np.empty_like(nbr)
     m = tris.shape[0]
-    for c in prange((m + _ROWS - 1) // _ROWS):
-        _relabel_triangles(c * _ROWS, min(m, (c + 1) * _ROWS), label, tris, nbr, out_tris,
+    for c in prange((m + chunk - 1) // chunk):
+        _relabel_triangles(c * chunk, min(m, (c + 1) * chunk), label, tris, nbr, out_tris,
                            out_nbr)
     return label, out_pts, source, out_tris, out_nbr
 

@@ -48,7 +48,11 @@ class MeshTracker:
         if not self._update(positions, ids) or np.count_nonzero(self._wind == 0) != n:
             self._rebuild(positions, ids)
         k = len(self._src)
-        relabel = output_order_parallel if parallel.use(n) else output_order
+        def relabel(*args):  # the kept mesh in output rows
+            if parallel.use(n):
+                return output_order_parallel(*args, parallel.CHUNK)
+            return output_order(*args)
+
         if self._unsorted > self.RESORT_FRACTION * len(self._tris):
             # keep the triangles in the order the per-cell pass reads them: by their first
             # corner in output rows

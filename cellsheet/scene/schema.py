@@ -49,9 +49,9 @@ class RunConfig:
                              "the numbers are the same at any count")
     reuse_memory: bool = param(True,
                                doc="keep a step's large temporary arrays in the heap for the "
-                                   "next step instead of fresh pages from the kernel (glibc; "
-                                   "a third of a 10⁶-cell step was page faults); the numbers "
-                                   "do not change")
+                                   "next step instead of fresh pages from the kernel (glibc, "
+                                   "for the whole process once raised; a third of a 10⁶-cell "
+                                   "step was page faults); the numbers do not change")
 
 
 @attrs.frozen

@@ -23,7 +23,7 @@ from numba import njit, prange
 from cellsheet import parallel
 from cellsheet.geometry.voronoi_kernels import difference_sums
 
-from .kernels import EDGES, pair_exponents, pair_sums
+from .kernels import pair_exponents, pair_sums
 
 
 # term codes, in the order a rule's term is added
@@ -56,16 +56,16 @@ def pair_exponent(i, sep, areas):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def pair_exponent_parallel(i, sep, areas):
-    """``pair_exponent``, chunks of cells, then of edges, in parallel."""
+def pair_exponent_parallel(i, sep, areas, chunk):
+    """``pair_exponent``, chunks of ``chunk`` cells, then edges, in parallel (each alone)."""
     e = i.shape[0]
     n = areas.shape[0]
     a_cell = np.empty(n)
-    for c in prange((n + EDGES - 1) // EDGES):
-        _radii(areas, c * EDGES, min(n, (c + 1) * EDGES), a_cell)
+    for c in prange((n + chunk - 1) // chunk):
+        _radii(areas, c * chunk, min(n, (c + 1) * chunk), a_cell)
     r, a, arg = np.empty(e), np.empty(e), np.empty(e)
-    for c in prange((e + EDGES - 1) // EDGES):
-        pair_exponents(i, sep, a_cell, c * EDGES, min(e, (c + 1) * EDGES), r, a, arg)
+    for c in prange((e + chunk - 1) // chunk):
+        pair_exponents(i, sep, a_cell, c * chunk, min(e, (c + 1) * chunk), r, a, arg)
     return r, a, arg
 
 
@@ -278,7 +278,8 @@ def _velocity(rules):
             p = pair.params
             i, sep = nb.i, np.ascontiguousarray(nb.separation, dtype=np.float64)
             areas = np.ascontiguousarray(geometry.areas, dtype=np.float64)
-            r, a, arg = (pair_exponent_parallel if threaded else pair_exponent)(i, sep, areas)
+            r, a, arg = (pair_exponent_parallel(i, sep, areas, parallel.CHUNK) if threaded
+                         else pair_exponent(i, sep, areas))
             gauss = np.exp(arg, out=arg)  # in place: one array of E fewer to allocate
             two_u0, two_u1, r_a = 2.0 * p.U0, 2.0 * pair.U1, float(p.r_a)
         x_min = x0 = two_k = 0.0

@@ -16,9 +16,6 @@ from cellsheet import parallel
 from cellsheet.geometry.voronoi_kernels import run_starts
 
 
-EDGES = 4096  # edges per parallel task of the per-edge loops (each edge alone: any split)
-
-
 @njit(cache=True, error_model="numpy")  # IEEE division, as numpy
 def pair_exponents(i, sep, a_cell, k0, k1, r, a, arg):
     """Edges k0:k1: distance r, the repulsive scale a of the cell i, and -(r/a)²."""
@@ -68,12 +65,12 @@ def _pair_sum(i, sep, r, a, gauss, two_u0, two_u1, r_a, n):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _pair_exponent_parallel(i, sep, a_cell):
-    """``_pair_exponent``, chunks of edges in parallel."""
+def _pair_exponent_parallel(i, sep, a_cell, chunk):
+    """``_pair_exponent``, chunks of ``chunk`` edges in parallel (each edge alone)."""
     e = i.shape[0]
     r, a, arg = np.empty(e), np.empty(e), np.empty(e)
-    for c in prange((e + EDGES - 1) // EDGES):
-        pair_exponents(i, sep, a_cell, c * EDGES, min(e, (c + 1) * EDGES), r, a, arg)
+    for c in prange((e + chunk - 1) // chunk):
+        pair_exponents(i, sep, a_cell, c * chunk, min(e, (c + 1) * chunk), r, a, arg)
     return r, a, arg
 
 
@@ -97,7 +94,7 @@ def pair_force_sum(i: np.ndarray, sep: np.ndarray, areas: np.ndarray, U0: float,
     if parallel.use(n):
         start = run_starts(i, parallel.CHUNK)
         if len(start):
-            r, a, arg = _pair_exponent_parallel(i, sep, a_cell)
+            r, a, arg = _pair_exponent_parallel(i, sep, a_cell, parallel.CHUNK)
             return _pair_sum_parallel(i, sep, r, a, np.exp(arg), 2.0 * U0, 2.0 * U1,
                                       float(r_a), n, start)
     r, a, arg = _pair_exponent(i, sep, a_cell)
