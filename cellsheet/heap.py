@@ -16,9 +16,10 @@ The setting is the process's, not one simulation's: once raised it stays raised,
 resident memory stays near the process's peak between steps instead of falling back.
 ``release`` (called when a simulation finishes) gives the freed memory back to the kernel.
 
-Linux with glibc only; elsewhere nothing is changed. glibc before 2.35 refuses an mmap
-threshold above 32 MiB: it then gets 32 MiB, which keeps the arrays of sheets up to about
-4·10⁵ cells in the heap.
+Linux with glibc only; elsewhere nothing is changed. Older glibc releases refuse an mmap
+threshold above 32 MiB (half their largest heap): they then get 32 MiB, which keeps the
+arrays of sheets up to about 3·10⁵ cells in the heap (the largest, the edges' separations,
+is about 100 bytes a cell).
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3  # mallopt's parameter numbers (mall
 # Blocks up to this size come from the heap: above any array a step of 10⁷ cells allocates,
 # below a mapping so large that keeping it resident after it is freed would matter.
 THRESHOLD = 1 << 30
-OLD_GLIBC_LIMIT = 32 << 20  # the largest mmap threshold glibc < 2.35 takes on 64 bits
+OLD_GLIBC_LIMIT = 32 << 20  # the largest mmap threshold older glibc takes on 64 bits
 
 _applied: int | None = None  # the mmap threshold set (0: none); None: not tried yet
 _libc = None
