@@ -28,9 +28,10 @@ from pathlib import Path
 
 import attrs
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from ..errors import CellsheetError, WindowError
+from ..geometry.colony_kernels import hilbert_keys
 
 BIN_WIDTH = 5.0  # µm
 QUANTITIES = ("area", "hexatic", "p_plus", "p_minus", "p_defect", "inner_p_plus",
@@ -65,37 +66,88 @@ def _segment_d2(px, py, ax, ay, ux, uy):
     return (px - cx) * (px - cx) + (py - cy) * (py - cy), cx, cy
 
 
+_CURVE_CELL = 20.0  # µm: the squares of the curve the segments are ordered along
+BLOCK = 32  # segments per block of the search: one bounding circle tested for all of them
+
+
 @njit(cache=True)
-def _nearest_segments(pts, a, ab, first):
-    """For each point: the distance to the nearest of the segments a + t·ab (t in [0, 1]),
-    that nearest point and the segment's index (the lowest of equals). ``first[i]`` is a
-    segment to try first (a near one): a segment whose bounding circle (about its midpoint,
-    of its half length) lies beyond the best distance so far is skipped unmeasured."""
-    n, m = pts.shape[0], a.shape[0]
+def _blocks(a, ab, block):
+    """Each segment's midpoint and half length, and for each block of ``block`` consecutive
+    segments the centre and radius of a circle holding every point of them."""
+    m = a.shape[0]
     mx = a[:, 0] + 0.5 * ab[:, 0]
     my = a[:, 1] + 0.5 * ab[:, 1]
     h = 0.5 * np.sqrt(ab[:, 0] * ab[:, 0] + ab[:, 1] * ab[:, 1])
-    dist = np.empty(n)
-    near = np.empty((n, 2))
-    which = np.empty(n, dtype=np.int64)
-    for i in range(n):
+    nb = (m + block - 1) // block
+    cx = np.zeros(nb)
+    cy = np.zeros(nb)
+    rad = np.zeros(nb)
+    for b in range(nb):
+        j0, j1 = b * block, min(m, (b + 1) * block)
+        for j in range(j0, j1):
+            cx[b] += mx[j]
+            cy[b] += my[j]
+        cx[b] /= j1 - j0
+        cy[b] /= j1 - j0
+        for j in range(j0, j1):
+            rad[b] = max(rad[b], np.sqrt((mx[j] - cx[b]) ** 2 + (my[j] - cy[b]) ** 2) + h[j])
+    return mx, my, h, cx, cy, rad
+
+
+@njit(cache=True)
+def _nearest_range(i0, i1, pts, a, ab, index, block, mx, my, h, cx, cy, rad, dist, near,
+                   which):
+    """``_nearest_segments`` for points i0:i1."""
+    m = a.shape[0]
+    for i in range(i0, i1):
         px, py = pts[i, 0], pts[i, 1]
-        j0 = first[i]
-        best, bx, by = _segment_d2(px, py, a[j0, 0], a[j0, 1], ab[j0, 0], ab[j0, 1])
-        bj = j0
+        # a first bound: the first segment of the block whose centre is nearest
+        b0 = 0
+        d0 = np.inf
+        for b in range(cx.shape[0]):
+            d = (px - cx[b]) ** 2 + (py - cy[b]) ** 2
+            if d < d0:
+                d0, b0 = d, b
+        bj = b0 * block
+        best, bx, by = _segment_d2(px, py, a[bj, 0], a[bj, 1], ab[bj, 0], ab[bj, 1])
         reach = np.sqrt(best)
-        for j in range(m):
-            dx, dy = px - mx[j], py - my[j]
-            r = reach + h[j]
+        for b in range(cx.shape[0]):
+            dx, dy = px - cx[b], py - cy[b]
+            r = reach + rad[b]
             if dx * dx + dy * dy > r * r * (1.0 + 1e-12) + 1e-300:
-                continue  # every point of j is further than the best so far
-            d2, cx, cy = _segment_d2(px, py, a[j, 0], a[j, 1], ab[j, 0], ab[j, 1])
-            if d2 < best or (d2 == best and j < bj):
-                best, bx, by, bj = d2, cx, cy, j
-                reach = np.sqrt(best)
+                continue  # every point of the block is further than the best so far
+            for j in range(b * block, min(m, (b + 1) * block)):
+                dx, dy = px - mx[j], py - my[j]
+                r = reach + h[j]
+                if dx * dx + dy * dy > r * r * (1.0 + 1e-12) + 1e-300:
+                    continue  # every point of j is further than the best so far
+                d2, qx, qy = _segment_d2(px, py, a[j, 0], a[j, 1], ab[j, 0], ab[j, 1])
+                if d2 < best or (d2 == best and index[j] < index[bj]):
+                    best, bx, by, bj = d2, qx, qy, j
+                    reach = np.sqrt(best)
         dist[i] = np.sqrt(best)
         near[i, 0], near[i, 1] = bx, by
         which[i] = bj
+
+
+@njit(cache=True, parallel=True)
+def _nearest_segments(pts, a, ab, index, block):
+    """For each point: the distance to the nearest of the segments a + t·ab (t in [0, 1]),
+    that nearest point and the segment's position (of equals, the one of lowest ``index``).
+    The segments come in blocks of ``block`` (in an order that keeps a block's segments
+    close together): a first bound from the block with the nearest centre, then a block
+    whose bounding circle lies beyond the best distance so far is skipped whole, a segment
+    whose own circle (about its midpoint, of its half length) does, unmeasured. Each point
+    is measured alone, in parallel chunks (the same numbers at any thread count)."""
+    n = pts.shape[0]
+    mx, my, h, cx, cy, rad = _blocks(a, ab, block)
+    dist = np.empty(n)
+    near = np.empty((n, 2))
+    which = np.empty(n, dtype=np.int64)
+    step = 1024
+    for c in prange((n + step - 1) // step):
+        _nearest_range(c * step, min(n, (c + 1) * step), pts, a, ab, index, block, mx, my, h,
+                       cx, cy, rad, dist, near, which)
     return dist, near, which
 
 
@@ -107,10 +159,8 @@ def nearest_free_edge(points, segments, boundary) -> NearestEdge:
     copied across every periodic direction (``boundary.periodic_images`` of the midpoints with
     a margin as large as the whole configuration, so every image that can be nearest is
     there); each point is measured against every copy whose bounding circle comes nearer
-    than the best so far (a compiled loop over the N × E pairs, starting from the copy with
-    the nearest midpoint)."""
-    from scipy.spatial import cKDTree
-
+    than the best so far (``_nearest_segments``: the copies along a Hilbert curve, in blocks
+    whose bounding circles are tested first; ties to the lowest copy index)."""
     given = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     pts = given.copy()
     seg = np.asarray(segments, dtype=np.float64).reshape(-1, 2, 2)
@@ -134,11 +184,15 @@ def nearest_free_edge(points, segments, boundary) -> NearestEdge:
         img, src = boundary.periodic_images(mid, reach)
     else:  # no periodic direction
         img, src = mid, np.arange(len(mid))
-    a = seg[src, 0] + (img - mid0[src])  # each copy's first end (exactly a for no shift)
-    first = cKDTree(img).query(pts)[1]  # the copy with the nearest midpoint, measured first
+    # the copies along a Hilbert curve, so that each block of BLOCK of them lies close
+    # together; ties still go to the lowest copy index, as over the copies in their order
+    order = np.lexsort((np.arange(len(img)), hilbert_keys(np.ascontiguousarray(img),
+                                                          _CURVE_CELL, 21)))
+    img, src, shift = img[order], src[order], (img - mid0[src])[order]
+    a = seg[src, 0] + shift  # each copy's first end (exactly a for no shift)
     dist, near, j = _nearest_segments(pts, np.ascontiguousarray(a),
-                                      np.ascontiguousarray(seg[src, 1] - seg[src, 0]),
-                                      np.asarray(first, dtype=np.int64))
+                                      np.ascontiguousarray(seg[src, 1] - seg[src, 0]), order,
+                                      BLOCK)
     near += given - pts  # beside the points as given (wrapped or not)
     return NearestEdge(dist, near, src[j])
 
