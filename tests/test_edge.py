@@ -225,7 +225,7 @@ def test_distances_in_the_periodic_box_take_both_periods():
 # -- invariants -----------------------------------------------------------------------------
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1), height=st.floats(20.0, 200.0),
-       shift=st.floats(-500.0, 500.0), k=st.integers(1, 12))
+       shift=st.floats(-500.0, 500.0), k=st.integers(1, 150))  # up to ~15 blocks of copies
 def test_distance_invariants(seed, height, shift, k):
     rng = np.random.default_rng(seed)
     b = Boundary(height=height)
