@@ -26,10 +26,12 @@ import numba  # noqa: E402
 
 from .errors import SceneError
 
-# sheets below this run the serial kernels (tests lower it). Measured on a quiet 2-core
-# machine (docs/performance.md, "Threads"): 2 threads ran the reference strip 0.84x as fast
-# at 97 280 cells, 1.08x at 389 120 and 1.15x at 972 800, so the twins start where they pay
-MIN_CELLS = 200_000
+# sheets below this run the serial kernels (tests lower it). Measured on the 2-core AMD
+# machine of docs/performance.md ("Threads", bench_threads.py): 2 threads ran the reference
+# strip 0.95x as fast at 36 480 cells, 1.07x at 60 800 and 1.15x at 97 280 (every twin taken
+# at any size: 0.70x at 6 080, 0.90x at 12 160), so the twins start where they pay (200 000
+# before the twins and loop fixes of 2026-12-24, when 2 threads were slower at 10^5 cells)
+MIN_CELLS = 50_000
 CHUNK = 1024  # rows per parallel task (fixed: the split never depends on the thread count)
 
 _threads = 1  # the count set_threads last asked for (1: serial kernels)
