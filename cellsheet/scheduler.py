@@ -446,7 +446,7 @@ class Simulation:
         rejected attempt is undone (its random values kept: ``sim.noise``). The step lands
         exactly on the next tick where an observer is due. Then division and observers."""
         ctl = self._ready_controller()
-        tissue, run = self.tissue, self.scene.run
+        run = self.scene.run
         t0 = self._t
         end_tick = self._next_event_tick()
         t_end = end_tick * self.dt
@@ -760,7 +760,6 @@ class Simulation:
         mask = np.ones(len(tissue), dtype=bool)
         candidates = np.arange(len(tissue))
         geo = None
-        clock = _time.perf_counter
         for gate in self._gates:
             if gate.wants_geometry and geo is None:
                 geo = self.geometry
