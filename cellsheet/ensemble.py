@@ -298,6 +298,25 @@ class ProgressReporter:
         self.write()
 
 
+def _worker_threads(sim) -> None:
+    """A run whose scene asks for every core (``run.threads = 0``) takes, on a Dask worker,
+    as many kernel threads as the worker has task threads (one, on the LocalCluster of one
+    process per core): otherwise every member of a sheet above ``parallel.MIN_CELLS`` would
+    start a thread per core on each core. The numbers do not depend on it."""
+    if sim.scene.run.threads != 0:
+        return
+    try:
+        from distributed import get_worker
+
+        worker = get_worker()
+    except (ImportError, ValueError):  # not on a Dask worker
+        return
+    state = getattr(worker, "state", worker)
+    n = int(getattr(state, "nthreads", 0) or getattr(worker, "nthreads", 0) or 0)
+    if n > 0:
+        sim.threads = min(n, sim.threads)
+
+
 def run_task(spec: dict) -> dict:
     """Run (or continue) one run of an ensemble; never raises for a failed run.
     ``spec["progress"]`` (optional): the file its ``ProgressReporter`` writes."""
@@ -316,6 +335,7 @@ def run_task(spec: dict) -> dict:
         else:
             scene = load_scene(spec["scene"], spec["overrides"])
             run = prepare_run(scene, output=path, overwrite=True)
+        _worker_threads(run.sim)  # new or resumed
         report = ProgressReporter(spec["progress"], run.sim, spec["steps"]) \
             if spec.get("progress") else contextlib.nullcontext()
         with report:

@@ -306,3 +306,27 @@ def test_progress_counts_steps_of_every_run_and_changes_no_file(reference, threa
     assert not (plan.out / ".progress").exists()  # the reports are removed
     for task in plan.tasks:
         assert_same_file(plan.path(task), reference.path(task))
+
+
+def _member_threads(sets):
+    """On a Dask worker: the kernel threads a member run of the reference scene takes."""
+    from cellsheet.ensemble import _worker_threads
+
+    sim = Simulation(load_scene(SCENE, SMALL + ["output.path=''"] + sets))
+    _worker_threads(sim)
+    return sim.threads
+
+
+@pytest.mark.dask
+def test_a_member_takes_its_workers_threads_not_every_core(threads):
+    """run.threads = 0 (every core) becomes the worker's one task thread, so one process per
+    core does not start a kernel thread per core in each; a count the scene sets is kept;
+    outside a worker nothing changes."""
+    from cellsheet import parallel
+
+    assert threads.submit(_member_threads, [], pure=False).result() == 1
+    assert threads.submit(_member_threads, ["run.threads=1"], pure=False).result() == 1
+    if parallel.available() > 1:
+        assert threads.submit(_member_threads, ["run.threads=2"],
+                              pure=False).result() == 2
+    assert _member_threads([]) == parallel.available()
