@@ -578,6 +578,7 @@ def run_one(spec: dict) -> dict:
     model error (a numerical instability, a bad value) is returned, not raised."""
     from .analysis.metrics import REFERENCE_LENGTH, Windows, run_metrics
     from .analysis.rundata import MAP_TIMES, PROFILE_TIMES, load_run
+    from .ensemble import worker_threads
     from .runner import prepare_run
     from .scene import apply_overrides, scene_from_dict
 
@@ -590,7 +591,9 @@ def run_one(spec: dict) -> dict:
                                                 spec["overrides"]),
                                 source=spec["source"], base_dir=spec["base_dir"])
         path.parent.mkdir(parents=True, exist_ok=True)
-        summary = prepare_run(scene, output=path, overwrite=True).execute(figure=False)
+        run = prepare_run(scene, output=path, overwrite=True)
+        worker_threads(run.sim)  # one process per core: its worker's threads, not every core
+        summary = run.execute(figure=False)
         # the windows of the results table, scaled to the run's length as for a short run
         w = Windows.for_length(scene.run.steps * scene.run.dt)
         f = w.length / REFERENCE_LENGTH

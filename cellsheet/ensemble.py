@@ -298,7 +298,7 @@ class ProgressReporter:
         self.write()
 
 
-def _worker_threads(sim) -> None:
+def worker_threads(sim) -> None:
     """A run whose scene asks for every core (``run.threads = 0``) takes, on a Dask worker,
     as many kernel threads as the worker has task threads (one, on the LocalCluster of one
     process per core): otherwise every member of a sheet above ``parallel.MIN_CELLS`` would
@@ -335,7 +335,7 @@ def run_task(spec: dict) -> dict:
         else:
             scene = load_scene(spec["scene"], spec["overrides"])
             run = prepare_run(scene, output=path, overwrite=True)
-        _worker_threads(run.sim)  # new or resumed
+        worker_threads(run.sim)  # new or resumed
         report = ProgressReporter(spec["progress"], run.sim, spec["steps"]) \
             if spec.get("progress") else contextlib.nullcontext()
         with report:

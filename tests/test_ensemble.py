@@ -310,10 +310,10 @@ def test_progress_counts_steps_of_every_run_and_changes_no_file(reference, threa
 
 def _member_threads(sets):
     """On a Dask worker: the kernel threads a member run of the reference scene takes."""
-    from cellsheet.ensemble import _worker_threads
+    from cellsheet.ensemble import worker_threads
 
     sim = Simulation(load_scene(SCENE, SMALL + ["output.path=''"] + sets))
-    _worker_threads(sim)
+    worker_threads(sim)
     return sim.threads
 
 
