@@ -13,6 +13,11 @@ to the last bit (``tests/test_fused.py``).
 
 A custom rule on the same hook, a subclass of a built-in rule, ``--profile`` (which times
 each rule) or a monitor on the plugin manager keeps the per-rule calls.
+
+The passes run the edge loops of ``kernels.pair_exponents``, ``kernels.pair_sums`` and
+``voronoi_kernels.difference_sums`` (one loop each for the serial pass and its parallel twin).
+numba's disk cache notices edits to a function's own file only: after changing one of those,
+delete the ``__pycache__`` beside this file too, or these passes keep the old compiled loops.
 """
 
 from __future__ import annotations
