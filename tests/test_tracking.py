@@ -159,3 +159,31 @@ def test_repair_leaves_a_cocircular_quad_of_fixed_points_alone():
         assert repair(moved, tris, nbr, 2, 1000, 2) == 1
         assert sorted(map(sorted, tris.tolist())) == [[0, 1, 3], [1, 2, 3]]
         assert_adjacency(tris, nbr)
+
+
+def test_copies_that_are_not_one_per_cell_are_refused_and_the_mesh_rebuilt():
+    """Relabelling into output rows needs exactly one winding-0 copy of each cell (rows left
+    unwritten would hold an old array's values): with two copies of one cell in winding 0
+    (and none of another) ``output_order`` raises, and the tracker starts afresh instead of
+    handing out that mesh."""
+    import pytest
+
+    from cellsheet.geometry.seam_kernels import output_order
+
+    pts, height = lattice(6, 8, jitter=0.1, seed=3)
+    b = Boundary(height=height)
+    tracker = MeshTracker(b)
+    ids = np.arange(len(pts))
+    first = tracker.mesh(pts, ids)
+    zero = np.flatnonzero(tracker._wind == 0)
+    broken = tracker._src.copy()
+    broken[zero[1]] = broken[zero[0]]  # cell 1's copy now claims cell 0: n copies, not n cells
+    with pytest.raises(ValueError, match="one copy of winding 0 per cell"):
+        output_order(broken, tracker._wind, len(pts), tracker._pts, tracker._tris,
+                     tracker._nbr)
+    tracker._src = broken
+    before = tracker.rebuilds
+    again = tracker.mesh(pts, ids)
+    assert tracker.rebuilds == before + 1
+    np.testing.assert_array_equal(again.source[:len(pts)], np.arange(len(pts)))
+    np.testing.assert_array_equal(again.points[:len(pts)], first.points[:len(pts)])

@@ -148,17 +148,26 @@ def _missing_copies(positions, h, margin, present, k, new_wind, moved, widest, o
 
 @njit(cache=True)
 def _output_rows(src, wind, n, total):
-    """``output_order``'s tracked point of each output row."""
-    order = np.empty(total, dtype=np.int64)
+    """``output_order``'s tracked point of each output row. Raises ``ValueError`` unless each
+    of the n cells has exactly one copy of winding 0 (every row then gets one point: with
+    the heap reused, a row left unwritten would hold an old array's values, not zeros)."""
+    order = np.full(total, -1, dtype=np.int64)
     j = n
     for c in range(src.shape[0]):
         if wind[c] == 0:
+            if src[c] < 0 or src[c] >= n or order[src[c]] >= 0:
+                raise ValueError("the kept mesh has not one copy of winding 0 per cell")
             order[src[c]] = c
         else:
+            if j >= src.shape[0]:
+                raise ValueError("the kept mesh has not one copy of winding 0 per cell")
             order[j] = c
             j += 1
     for c in range(src.shape[0], total):
         order[c] = c
+    for r in range(n):
+        if order[r] < 0:
+            raise ValueError("the kept mesh has not one copy of winding 0 per cell")
     return order
 
 

@@ -47,8 +47,17 @@ class MeshTracker:
         n = len(positions)
         if not self._update(positions, ids) or np.count_nonzero(self._wind == 0) != n:
             self._rebuild(positions, ids)
-        k = len(self._src)
-        def relabel(*args):  # the kept mesh in output rows
+        try:
+            return self._in_output_rows(n)
+        except ValueError:  # not one winding-0 copy per cell (never seen): start afresh
+            self._rebuild(positions, ids)
+            return self._in_output_rows(n)
+
+    def _in_output_rows(self, n: int):
+        """The kept mesh relabelled into output rows (``output_order``), its triangles sorted
+        again first when enough of them changed."""
+        def relabel():
+            args = (self._src, self._wind, n, self._pts, self._tris, self._nbr)
             if parallel.use(n):
                 return output_order_parallel(*args, parallel.CHUNK)
             return output_order(*args)
@@ -56,12 +65,10 @@ class MeshTracker:
         if self._unsorted > self.RESORT_FRACTION * len(self._tris):
             # keep the triangles in the order the per-cell pass reads them: by their first
             # corner in output rows
-            label = relabel(self._src, self._wind, n, self._pts, self._tris, self._nbr)[0]
-            self._tris, self._nbr = sort_triangles(self._tris, self._nbr, label)
+            self._tris, self._nbr = sort_triangles(self._tris, self._nbr, relabel()[0])
             self._unsorted = 0
-        _, pts, source, tris, nbr = relabel(self._src, self._wind, n, self._pts, self._tris,
-                                            self._nbr)
-        return CellMesh(pts, source, tris, nbr, (k, len(pts)))
+        _, pts, source, tris, nbr = relabel()
+        return CellMesh(pts, source, tris, nbr, (len(self._src), len(pts)))
 
     def _required(self, positions: np.ndarray):
         """(cell, winding) of every copy the strip needs: each cell, and its image across the
