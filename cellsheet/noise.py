@@ -36,6 +36,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 TIME_EPS = 1e-12  # relative: two times closer than this (in hr, scaled by 1 + |t|) are one
 
@@ -61,6 +62,29 @@ class _Knot:
         pos[pos >= len(self.ids)] = 0
         hit = (self.ids[pos] == ids) if len(self.ids) else np.zeros(len(ids), dtype=bool)
         return hit, self.values[pos]
+
+
+@njit(cache=True)
+def _normals(gen, n):
+    out = np.empty((n, 2))
+    for i in range(n):
+        out[i, 0] = gen.standard_normal()
+        out[i, 1] = gen.standard_normal()
+    return out
+
+
+COMPILED_NORMALS = 1000  # cells from which the compiled draw is faster (its call costs ~5 µs)
+
+
+def standard_normals(rng: np.random.Generator, n: int) -> np.ndarray:
+    """``rng.standard_normal((n, 2))``, the same numbers and the same state after (numba's
+    Generator runs numpy's ziggurat on the same bit generator, in the same order): numpy took
+    25 µs for 1 520 cells and 1.58 ms for 10⁵ here, the compiled loop 12.8 µs and 0.46 ms
+    (its call costs ~5 µs, so small sheets keep numpy's). A generator numba does not take
+    (not a ``numpy.random.Generator``) draws with numpy."""
+    if n >= COMPILED_NORMALS and type(rng) is np.random.Generator:
+        return _normals(rng, int(n))
+    return rng.standard_normal((n, 2))
 
 
 class NoisePaths:
@@ -101,7 +125,7 @@ class NoisePaths:
     def _sample(self, key, ids, x0, t0, h, rho, var) -> np.ndarray:
         ids = np.asarray(ids, dtype=np.int64)
         n = len(ids)
-        z = self.rng.standard_normal((n, 2))  # always one draw per cell and component
+        z = standard_normals(self.rng, n)  # always one draw per cell and component
         knots = self._knots.get(key)
         h = float(h)  # the step itself: (t0 + h) − t0 need not round to h
         t1 = float(t0) + h

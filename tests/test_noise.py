@@ -161,3 +161,21 @@ def test_motility_decay_and_alignment():
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
     # neighbour relations are symmetric, so alignment only redistributes motility
     np.testing.assert_allclose(got.sum(axis=0), 0.0, atol=1e-10)
+
+
+@pytest.mark.parametrize("bits", ["PCG64", "PCG64DXSM", "Philox", "MT19937", "SFC64"])
+@pytest.mark.parametrize("n", [0, 1, 7, 999, 1000, 3040])
+def test_the_compiled_normals_are_numpys(bits, n):
+    """``standard_normals``: the numbers of ``rng.standard_normal((n, 2))`` and the generator
+    left in the same state, whatever the bit generator."""
+    from cellsheet.noise import standard_normals
+
+    from cellsheet.noise import _normals
+
+    a = np.random.Generator(getattr(np.random, bits)(12345))
+    b = np.random.Generator(getattr(np.random, bits)(12345))
+    np.testing.assert_array_equal(standard_normals(a, n), b.standard_normal((n, 2)))
+    np.testing.assert_array_equal(_normals(a, n), b.standard_normal((n, 2)))  # any n
+    np.testing.assert_array_equal(a.random(5), b.random(5))  # the state after is the same
+    legacy = np.random.RandomState(3)  # not a Generator: numpy draws
+    assert standard_normals(legacy, n).shape == (n, 2)
