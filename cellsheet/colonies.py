@@ -21,7 +21,7 @@ import numpy as np
 from .boundary import (CLEAR_ROUNDS, AlphaShape, Boundary, Ghosts, PeriodicBox,
                        boundary_candidates, mesh_with_frame)
 from .geometry.cell_mesh import CellMesh
-from .geometry.colony_kernels import hilbert_keys, keep_ghosts_in_box
+from .geometry.colony_kernels import curve_keys, keep_ghosts_in_box
 
 
 def place_ghosts(mesh: CellMesh, bnd: np.ndarray, covered: np.ndarray, r: float, h: float,
@@ -37,19 +37,14 @@ def place_ghosts(mesh: CellMesh, bnd: np.ndarray, covered: np.ndarray, r: float,
     return curve_order(g)
 
 
-CURVE_CELL = 20.0  # µm: the squares of curve_order (the strip's bands of x are as wide)
-CURVE_BITS = 21  # 2^21 squares a side: ±21 m about the origin
-
-
 def curve_order(g: np.ndarray) -> np.ndarray:
     """``g`` in an order set by the coordinates alone, as ``coordinate_order`` (so a kept mesh
-    and a fresh one resolve cocircular ties alike), but along a Hilbert curve over squares of
-    ``CURVE_CELL``, then by y and x within a square: the ghosts of a colony lie round a disc
-    or along both sides of a gap, where the strip's bands of x would alternate between
-    opposite sides and make every insertion's walk cross the sheet (a 4·10⁵-cell island:
-    9 ms of insertion a step against 1.9 ms in order along the boundary)."""
-    keys = hilbert_keys(np.ascontiguousarray(g, dtype=np.float64), CURVE_CELL, CURVE_BITS)
-    return g[np.lexsort((g[:, 0], g[:, 1], keys))]
+    and a fresh one resolve cocircular ties alike), but along a Hilbert curve
+    (``colony_kernels.curve_keys``), then by y and x within a square: the ghosts of a colony
+    lie round a disc or along both sides of a gap, where the strip's bands of x would
+    alternate between opposite sides and make every insertion's walk cross the sheet (a
+    4·10⁵-cell island: 8.7 ms of insertion a step against 2.2 ms along the curve)."""
+    return g[np.lexsort((g[:, 0], g[:, 1], curve_keys(g)))]
 
 
 # -- the island ---------------------------------------------------------------------------------

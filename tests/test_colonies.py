@@ -494,7 +494,8 @@ def test_the_viewer_shows_an_island_or_a_wound(tmp_path, kind):
 def test_curve_order_depends_on_the_coordinates_alone(seed, n):
     """The colonies' ghost order is a permutation set by the coordinates alone (a shuffled
     input comes out the same), and it follows the curve: most steps are short."""
-    from cellsheet.colonies import CURVE_CELL, curve_order
+    from cellsheet.colonies import curve_order
+    from cellsheet.geometry.colony_kernels import CURVE_CELL
     rng = np.random.default_rng(seed)
     ang = rng.uniform(0, 2 * np.pi, n)
     g = np.column_stack([300 * np.cos(ang), 300 * np.sin(ang)]) + rng.normal(0, 1, (n, 2))

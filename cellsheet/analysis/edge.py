@@ -31,7 +31,7 @@ import numpy as np
 from numba import njit, prange
 
 from ..errors import CellsheetError, WindowError
-from ..geometry.colony_kernels import hilbert_keys
+from ..geometry.colony_kernels import curve_keys
 
 BIN_WIDTH = 5.0  # µm
 QUANTITIES = ("area", "hexatic", "p_plus", "p_minus", "p_defect", "inner_p_plus",
@@ -66,7 +66,6 @@ def _segment_d2(px, py, ax, ay, ux, uy):
     return (px - cx) * (px - cx) + (py - cy) * (py - cy), cx, cy
 
 
-_CURVE_CELL = 20.0  # µm: the squares of the curve the segments are ordered along
 BLOCK = 32  # segments per block of the search: one bounding circle tested for all of them
 
 
@@ -186,9 +185,8 @@ def nearest_free_edge(points, segments, boundary) -> NearestEdge:
         img, src = mid, np.arange(len(mid))
     # the copies along a Hilbert curve, so that each block of BLOCK of them lies close
     # together; ties still go to the lowest copy index, as over the copies in their order
-    order = np.lexsort((np.arange(len(img)), hilbert_keys(np.ascontiguousarray(img),
-                                                          _CURVE_CELL, 21)))
-    img, src, shift = img[order], src[order], (img - mid0[src])[order]
+    order = np.lexsort((np.arange(len(img)), curve_keys(img)))
+    src, shift = src[order], (img - mid0[src])[order]
     a = seg[src, 0] + shift  # each copy's first end (exactly a for no shift)
     dist, near, j = _nearest_segments(pts, np.ascontiguousarray(a),
                                       np.ascontiguousarray(seg[src, 1] - seg[src, 0]), order,

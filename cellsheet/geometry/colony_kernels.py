@@ -52,6 +52,16 @@ def keep_ghosts_in_box(edge, centre, cos_t, sin_t, lonely, ring, r, x_lo, x_hi, 
     return out
 
 
+CURVE_CELL = 20.0  # µm: the squares of ``curve_keys`` (the strip's bands of x are as wide)
+CURVE_BITS = 21  # 2^21 squares a side: ±21 m about the origin
+
+
+def curve_keys(points: np.ndarray) -> np.ndarray:
+    """``hilbert_keys`` of ``points`` over squares of ``CURVE_CELL``: the order along which
+    the colonies insert their ghosts and the edge search blocks its segments."""
+    return hilbert_keys(np.ascontiguousarray(points, dtype=np.float64), CURVE_CELL, CURVE_BITS)
+
+
 @njit(cache=True)
 def hilbert_keys(points, cell, bits):
     """For each point, the index along a Hilbert curve of the square of side ``cell`` it
