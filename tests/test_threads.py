@@ -357,8 +357,8 @@ def test_fused_drift_passes(seed, n, chunk, order, used):
 
 
 @PROPERTY
-@given(seed=seeds, n=st.integers(0, 60), with_motility=st.booleans())
-def test_copies_and_updates(seed, n, with_motility):
+@given(seed=seeds, n=st.integers(0, 60), with_motility=st.booleans(), chunk=chunks)
+def test_copies_and_updates(seed, n, with_motility, chunk):
     """The mesh copy with room for the ghosts and the semi-implicit update: the serial
     kernels' arrays to the last bit."""
     rng = np.random.default_rng(seed)
@@ -367,14 +367,14 @@ def test_copies_and_updates(seed, n, with_motility):
     tris, nbr = rng.integers(-1, n + 1, (2 * n, 3)), rng.integers(-1, 2 * n, (2 * n, 3))
     for w, g in zip(voronoi_kernels.with_points(points, source, gext, gsrc, tris, nbr),
                     voronoi_kernels.with_points_parallel(points, source, gext, gsrc, tris,
-                                                         nbr)):
+                                                         nbr, chunk)):
         np.testing.assert_array_equal(g[:len(tris)] if g.ndim == 2 and g.shape[1] == 3
                                       else g, w[:len(tris)] if w.ndim == 2 and w.shape[1] == 3
                                       else w)
     state = [rng.normal(size=(n, 2)) for _ in range(5)]
     a, b = [x.copy() for x in state], [x.copy() for x in state]
     fused.semi_implicit_update(*a, 0.01, with_motility)
-    fused.semi_implicit_update_parallel(*b, 0.01, with_motility)
+    fused.semi_implicit_update_parallel(*b, 0.01, with_motility, chunk)
     for x, y in zip(a, b):
         np.testing.assert_array_equal(y, x)
 

@@ -81,7 +81,7 @@ def sum_differences(rows: np.ndarray, cols: np.ndarray, values: np.ndarray,
     differences; in parallel on a large sheet, ``cellsheet.parallel``)."""
     values = np.ascontiguousarray(values, dtype=np.float64)
     if parallel.use(n):
-        start = voronoi_kernels.run_starts(rows, parallel.CHUNK)
+        start = voronoi_kernels.run_starts_parallel(rows, parallel.CHUNK)
         if len(start):
             return voronoi_kernels.sum_differences_parallel(rows, cols, values, n, start)
     return voronoi_kernels.sum_differences(rows, cols, values, n)
@@ -170,10 +170,10 @@ class Geometry:
         else:
             gext, gsrc = periodic_images(np.ascontiguousarray(g.points, dtype=np.float64),
                                          float(b.height), float(b.margin))
-        copy = (voronoi_kernels.with_points_parallel if parallel.use(self.n)
-                else voronoi_kernels.with_points)
-        ext, owner, ghost_index, tris, nbr, changed = copy(
-            mesh.points, mesh.source, gext, gsrc, mesh.triangles, mesh.neighbours)
+        args = (mesh.points, mesh.source, gext, gsrc, mesh.triangles, mesh.neighbours)
+        ext, owner, ghost_index, tris, nbr, changed = (
+            voronoi_kernels.with_points_parallel(*args, parallel.CHUNK) if parallel.use(self.n)
+            else voronoi_kernels.with_points(*args))
         m = len(mesh.triangles)
         made = -1
         if b.tessellation != "rebuild" and m:
@@ -274,11 +274,9 @@ class Geometry:
     def neighbour_chunks(self) -> np.ndarray:
         """Chunk bounds of ``neighbours``' edges for the parallel edge sums (``run_starts``
         of ``neighbours.i``, which the per-cell pass leaves grouped by cell), found once for
-        every rule of the step; empty when the edges are not grouped."""
-        i = self.neighbours.i
-        if parallel.use(self.n):
-            return voronoi_kernels.run_starts_parallel(i, parallel.CHUNK)
-        return voronoi_kernels.run_starts(i, parallel.CHUNK)
+        every rule of the step that runs a twin (only on the parallel path, so with the
+        twin); empty when the edges are not grouped."""
+        return voronoi_kernels.run_starts_parallel(self.neighbours.i, parallel.CHUNK)
 
     @cached_property
     def coordination(self) -> np.ndarray:

@@ -22,57 +22,62 @@ def with_points(points, source, gext, gsrc, tris, nbr):
     ghost each copies), with each point's cell (-1 for ghosts) and ghost (-1 for the rest);
     and the triangles copied into arrays with room for the insertion of every ghost. Returns
     (points, owner, ghost_index, tris, nbr, changed)."""
-    k = points.shape[0]
-    total = k + gext.shape[0]
-    ext = np.empty((total, 2))
-    owner = np.full(total, -1, dtype=np.int64)
-    ghost_index = np.full(total, -1, dtype=np.int64)
-    for i in range(k):
-        ext[i, 0] = points[i, 0]
-        ext[i, 1] = points[i, 1]
-        owner[i] = source[i]
-    for r in range(gext.shape[0]):
-        ext[k + r, 0] = gext[r, 0]
-        ext[k + r, 1] = gext[r, 1]
-        ghost_index[k + r] = gsrc[r]
-    m = tris.shape[0]
-    out_t = np.empty((m + 2 * (total - k), 3), dtype=np.int64)
-    out_n = np.empty_like(out_t)
-    for t in range(m):  # (loops: a slice assignment costs seconds of compilation)
-        for c in range(3):
-            out_t[t, c] = tris[t, c]
-            out_n[t, c] = nbr[t, c]
-    changed = np.zeros(out_t.shape[0], dtype=np.bool_)
+    ext, owner, ghost_index, out_t, out_n, changed = _room_for(points, gext, tris)
+    _copy_points(0, ext.shape[0], points, source, gext, gsrc, ext, owner, ghost_index)
+    _copy_triangles(0, tris.shape[0], tris, nbr, out_t, out_n)
     return ext, owner, ghost_index, out_t, out_n, changed
 
 
 @njit(cache=True, parallel=True)
-def with_points_parallel(points, source, gext, gsrc, tris, nbr):
-    """``with_points``, the copies one row per iteration, in parallel."""
+def with_points_parallel(points, source, gext, gsrc, tris, nbr, chunk):
+    """``with_points``, the copies in chunks of ``chunk`` rows, in parallel."""
+    ext, owner, ghost_index, out_t, out_n, changed = _room_for(points, gext, tris)
+    total, m = ext.shape[0], tris.shape[0]
+    for c in prange((total + chunk - 1) // chunk):
+        _copy_points(c * chunk, min(total, (c + 1) * chunk), points, source, gext, gsrc, ext,
+                     owner, ghost_index)
+    for c in prange((m + chunk - 1) // chunk):
+        _copy_triangles(c * chunk, min(m, (c + 1) * chunk), tris, nbr, out_t, out_n)
+    return ext, owner, ghost_index, out_t, out_n, changed
+
+
+@njit(cache=True)
+def _room_for(points, gext, tris):
+    """``with_points``' arrays: the points, their cells and ghosts, and the triangles with room
+    for two more per ghost (``changed`` all false)."""
+    total = points.shape[0] + gext.shape[0]
+    out_t = np.empty((tris.shape[0] + 2 * gext.shape[0], 3), dtype=np.int64)
+    return (np.empty((total, 2)), np.empty(total, dtype=np.int64),
+            np.empty(total, dtype=np.int64), out_t, np.empty_like(out_t),
+            np.zeros(out_t.shape[0], dtype=np.bool_))
+
+
+@njit(cache=True)
+def _copy_points(r0, r1, points, source, gext, gsrc, ext, owner, ghost_index):
+    """``with_points``' rows r0:r1: a cell's mesh point (its cell, no ghost), then a ghost
+    (no cell, its ghost)."""
     k = points.shape[0]
-    total = k + gext.shape[0]
-    ext = np.empty((total, 2))
-    owner = np.empty(total, dtype=np.int64)
-    ghost_index = np.empty(total, dtype=np.int64)
-    for i in prange(k):
-        ext[i, 0] = points[i, 0]
-        ext[i, 1] = points[i, 1]
-        owner[i] = source[i]
-        ghost_index[i] = -1
-    for r in prange(gext.shape[0]):
-        ext[k + r, 0] = gext[r, 0]
-        ext[k + r, 1] = gext[r, 1]
-        owner[k + r] = -1
-        ghost_index[k + r] = gsrc[r]
-    m = tris.shape[0]
-    out_t = np.empty((m + 2 * (total - k), 3), dtype=np.int64)
-    out_n = np.empty_like(out_t)
-    for t in prange(m):
+    for r in range(r0, r1):
+        if r < k:
+            ext[r, 0] = points[r, 0]
+            ext[r, 1] = points[r, 1]
+            owner[r] = source[r]
+            ghost_index[r] = -1
+        else:
+            ext[r, 0] = gext[r - k, 0]
+            ext[r, 1] = gext[r - k, 1]
+            owner[r] = -1
+            ghost_index[r] = gsrc[r - k]
+
+
+@njit(cache=True)
+def _copy_triangles(t0, t1, tris, nbr, out_t, out_n):
+    """``with_points``' triangles t0:t1 and their adjacency (loops: a slice assignment costs
+    seconds of compilation)."""
+    for t in range(t0, t1):
         for c in range(3):
             out_t[t, c] = tris[t, c]
             out_n[t, c] = nbr[t, c]
-    changed = np.zeros(out_t.shape[0], dtype=np.bool_)
-    return ext, owner, ghost_index, out_t, out_n, changed
 
 
 @njit(cache=True)
@@ -386,14 +391,22 @@ def run_starts(i, chunk):
     cell's edges all fall in one chunk. Empty when ``i`` is not non-decreasing (then the
     parallel edge sums cannot keep the serial order, and the caller runs the serial one)."""
     e = i.shape[0]
-    for k in range(1, e):
-        if i[k] < i[k - 1]:
-            return np.empty(0, dtype=np.int64)
+    if _descends(i, 1, e):
+        return np.empty(0, dtype=np.int64)
     chunks = (e + chunk - 1) // chunk
     start = np.empty(chunks + 1, dtype=np.int64)
     for c in range(chunks):
         start[c] = _run_start(i, c * chunk)
     return _swallowed(start, e)
+
+
+@njit(cache=True)
+def _descends(i, k0, k1):
+    """Whether i[k] < i[k - 1] for some k0 <= k < k1 (k0 >= 1): the edges are not grouped."""
+    for k in range(k0, k1):
+        if i[k] < i[k - 1]:
+            return True
+    return False
 
 
 @njit(cache=True)
@@ -425,10 +438,7 @@ def run_starts_parallel(i, chunk):
     chunks = (e + chunk - 1) // chunk
     unsorted = np.zeros(max(chunks, 1), dtype=np.bool_)
     for c in prange(chunks):
-        for k in range(max(c * chunk, 1), min((c + 1) * chunk, e)):
-            if i[k] < i[k - 1]:
-                unsorted[c] = True
-                break
+        unsorted[c] = _descends(i, max(c * chunk, 1), min((c + 1) * chunk, e))
     if unsorted.any():
         return np.empty(0, dtype=np.int64)
     start = np.empty(chunks + 1, dtype=np.int64)

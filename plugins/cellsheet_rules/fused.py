@@ -78,19 +78,24 @@ def pair_exponent_parallel(i, sep, areas, chunk):
 def semi_implicit_update(position, velocity, motility, dv, dm, dt, with_motility):
     """v += dv dt; x += v dt (new v); m += dm dt, in place, as ``semi_implicit_euler``'s
     numpy lines do it (each product rounded, then added)."""
-    for c in range(position.shape[0]):
-        for d in range(2):
-            v = velocity[c, d] + dv[c, d] * dt
-            velocity[c, d] = v
-            position[c, d] = position[c, d] + v * dt
-            if with_motility:
-                motility[c, d] = motility[c, d] + dm[c, d] * dt
+    _update_rows(0, position.shape[0], position, velocity, motility, dv, dm, dt,
+                 with_motility)
 
 
 @njit(cache=True, parallel=True)
-def semi_implicit_update_parallel(position, velocity, motility, dv, dm, dt, with_motility):
-    """``semi_implicit_update``, one cell per iteration, in parallel."""
-    for c in prange(position.shape[0]):
+def semi_implicit_update_parallel(position, velocity, motility, dv, dm, dt, with_motility,
+                                  chunk):
+    """``semi_implicit_update``, chunks of ``chunk`` cells in parallel (each cell alone)."""
+    n = position.shape[0]
+    for c in prange((n + chunk - 1) // chunk):
+        _update_rows(c * chunk, min(n, (c + 1) * chunk), position, velocity, motility, dv,
+                     dm, dt, with_motility)
+
+
+@njit(cache=True)
+def _update_rows(c0, c1, position, velocity, motility, dv, dm, dt, with_motility):
+    """``semi_implicit_update`` of cells c0:c1."""
+    for c in range(c0, c1):
         for d in range(2):
             v = velocity[c, d] + dv[c, d] * dt
             velocity[c, d] = v

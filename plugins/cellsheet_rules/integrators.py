@@ -109,9 +109,11 @@ class SemiImplicitEuler(Rule):
             tissue["drift_prev"] = dv  # undone with the rest of the state if rejected
         x, v, m = tissue.position, tissue.velocity, tissue.motility
         if _plain(x, v, m, dv, dm):  # one compiled pass, the same numbers
-            update = (semi_implicit_update_parallel if parallel.use(len(x))
-                      else semi_implicit_update)
-            update(x, v, m, dv, v if dm is None else dm, float(dt), dm is not None)
+            args = (x, v, m, dv, v if dm is None else dm, float(dt), dm is not None)
+            if parallel.use(len(x)):
+                semi_implicit_update_parallel(*args, parallel.CHUNK)
+            else:
+                semi_implicit_update(*args)
             tissue.position = x  # assigned, as ``+=`` on the attribute does (a Tissue
             if dm is not None:  # marks its geometry stale)
                 tissue.motility = m

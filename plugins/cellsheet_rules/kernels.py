@@ -13,7 +13,7 @@ import numpy as np
 from numba import njit, prange
 
 from cellsheet import parallel
-from cellsheet.geometry.voronoi_kernels import run_starts
+from cellsheet.geometry.voronoi_kernels import run_starts_parallel
 
 
 @njit(cache=True, error_model="numpy")  # IEEE division, as numpy
@@ -92,7 +92,7 @@ def pair_force_sum(i: np.ndarray, sep: np.ndarray, areas: np.ndarray, U0: float,
     a_cell = np.sqrt(np.maximum(areas, 0.0) / np.pi)
     sep = np.ascontiguousarray(sep, dtype=np.float64)
     if parallel.use(n):
-        start = run_starts(i, parallel.CHUNK)
+        start = run_starts_parallel(i, parallel.CHUNK)
         if len(start):
             r, a, arg = _pair_exponent_parallel(i, sep, a_cell, parallel.CHUNK)
             return _pair_sum_parallel(i, sep, r, a, np.exp(arg), 2.0 * U0, 2.0 * U1,
