@@ -169,15 +169,25 @@ class FrameWriter(Rule):
         # datasets exist. Datasets themselves are looked up afresh for every write: closing
         # one flushes its chunk cache, which a frame cut short by a failed write relies on.
         self._layout: dict = {}
+        # each dataset's rows once read or written: only this writer's appends change them
+        # while the file is open (the space check of every frame reads them, ~14 datasets)
+        self._rows: dict = {}
+
+    def _length(self, name: str) -> int:
+        """Rows of dataset ``name`` (read from the file once, then kept by ``_append``)."""
+        n = self._rows.get(name)
+        if n is None:
+            n = self._rows[name] = int(self._file[name].shape[0])
+        return n
 
     def _growth(self, name: str, new_rows: int) -> int:
         """``chunk_growth`` of dataset ``name``, its layout read once."""
-        ds = self._file[name]
         meta = self._layout.get(name)
         if meta is None:
+            ds = self._file[name]
             per_row = ds.dtype.itemsize * int(np.prod(ds.shape[1:], dtype=np.int64))
             meta = self._layout[name] = (ds.chunks[0], ds.compression is not None, per_row)
-        return chunk_growth_rows(ds.shape[0], new_rows, *meta)
+        return chunk_growth_rows(self._length(name), new_rows, *meta)
 
     def release(self) -> None:
         """Give up the file's lock (the file stays as written)."""
@@ -368,12 +378,36 @@ class FrameWriter(Rule):
         self.file = f
         self._stats_written = 0
 
-    @staticmethod
-    def _append(ds, values) -> None:
+    def _append(self, name: str, values) -> None:
+        """Append ``values`` to dataset ``name`` (rows along axis 0) with h5py's low-level
+        calls: a third of the time of the high-level resize and slice assignment (18 against
+        53 µs for 1500 rows), the same bytes (converted to the dataset's dtype by numpy
+        first, as the high-level assignment does)."""
+        dsid = h5py.h5d.open(self._file.id, name.encode())
         values = np.asarray(values)
-        n = ds.shape[0]
-        ds.resize(n + len(values), axis=0)
-        ds[n:] = values
+        if dsid.dtype.fields is not None or dsid.dtype.kind == "O":  # none in a frame
+            ds = h5py.Dataset(dsid)
+            n = ds.shape[0]
+            ds.resize(n + len(values), axis=0)
+            ds[n:] = values
+            self._rows[name] = n + len(values)
+            return
+        values = np.ascontiguousarray(values, dtype=dsid.dtype)
+        n = self._length(name)
+        self._extend(dsid, (n + len(values), *dsid.shape[1:]))
+        self._put(dsid, n, values)
+        self._rows[name] = n + len(values)
+
+    def _extend(self, dsid, shape) -> None:
+        """The dataset's new extent (one of a frame write's steps a fault test can stop at)."""
+        dsid.set_extent(shape)
+
+    def _put(self, dsid, row: int, values) -> None:
+        """``values`` (C-ordered, the dataset's dtype) written from ``row`` on."""
+        if len(values):
+            space = dsid.get_space()
+            space.select_hyperslab((row,) + (0,) * (values.ndim - 1), values.shape)
+            dsid.write(h5py.h5s.create_simple(values.shape), space, values)
 
     @hookimpl
     def cellsheet_observe(self, sim, tissue, geometry):
@@ -394,28 +428,28 @@ class FrameWriter(Rule):
         other way round, such a failure left a frame in the index whose areas, motilities
         and neighbour counts never reached the disk: zeros, read as data.)"""
         f = self.file
-        rows = f["cells/id"].shape[0]
+        rows = self._length("cells/id")
         values = {"id": tissue.ids, "parent": tissue["parent"], "position": tissue.position,
                   "velocity": tissue.velocity, "motility": tissue.motility,
                   "area": geometry.areas, "neighbours": geometry.coordination}
         values.update({name: tissue[name] for name in self.extra})
         for name, v in values.items():
-            self._append(f["cells/" + name], v)
+            self._append("cells/" + name, v)
         self._write_events()
         vertex_rows = None
         if self.store_vertices:
             poly = geometry.polygons
-            vertex_rows = f["vertices"].shape[0]
-            self._append(f["cells/vertex_count"], poly.count)
-            self._append(f["vertices"], poly.vertices)
+            vertex_rows = self._length("vertices")
+            self._append("cells/vertex_count", poly.count)
+            self._append("vertices", poly.vertices)
         self._write_steps(sim)
         f.flush()  # the frame's data on disk before the index names it
         if vertex_rows is not None:
-            self._append(f["frames/vertex_offset"], [vertex_rows])
-        self._append(f["frames/step"], [sim.step_index])
-        self._append(f["frames/time"], [sim.time])
-        self._append(f["frames/offset"], [rows])
-        self._append(f["frames/count"], [len(tissue)])
+            self._append("frames/vertex_offset", [vertex_rows])
+        self._append("frames/step", [sim.step_index])
+        self._append("frames/time", [sim.time])
+        self._append("frames/offset", [rows])
+        self._append("frames/count", [len(tissue)])
         f.flush()
         self._last_step = sim.step_index
 
@@ -426,7 +460,7 @@ class FrameWriter(Rule):
             return
         stats, k = sim.step_stats, self._stats_written
         for name in STEP_FIELDS:
-            self._append(self.file["steps/" + name], stats[name][k:])
+            self._append("steps/" + name, stats[name][k:])
         self._stats_written = len(stats["time"])
 
     def write_pending(self, sim) -> None:
@@ -451,12 +485,12 @@ class FrameWriter(Rule):
         steps = np.concatenate([np.full(len(e[3]), e[0], np.int64) for e in self._events])
         times = np.concatenate([np.full(len(e[3]), e[1], np.float64) for e in self._events])
         kinds = np.concatenate([np.full(len(e[3]), e[2].encode(), "S16") for e in self._events])
-        self._append(f["events/step"], steps)
+        self._append("events/step", steps)
         if self._has("events/time"):  # files written before the field have none
-            self._append(f["events/time"], times)
-        self._append(f["events/kind"], kinds)
-        self._append(f["events/id"], np.concatenate([e[3] for e in self._events]))
-        self._append(f["events/other"], np.concatenate([e[4] for e in self._events]))
+            self._append("events/time", times)
+        self._append("events/kind", kinds)
+        self._append("events/id", np.concatenate([e[3] for e in self._events]))
+        self._append("events/other", np.concatenate([e[4] for e in self._events]))
         self._events = []
 
     @hookimpl

@@ -48,8 +48,10 @@ def install(mode: str, k: int, n: int, target: str = "checkpoint") -> None:
             if mode == "api" and state["ops"] == n:
                 _die()
 
+    # the checkpoint writes through h5py's datasets, a frame through the writer's own
+    # low-level steps (FrameWriter._extend, _put)
     for cls, name in ((h5py.Dataset, "__setitem__"), (h5py.Dataset, "resize"),
-                      (h5py.File, "flush")):
+                      (h5py.File, "flush"), (FrameWriter, "_extend"), (FrameWriter, "_put")):
         real = getattr(cls, name)
 
         def wrapped(self, *a, _real=real, **kw):
