@@ -16,8 +16,9 @@ import numpy as np
 
 from .errors import NumericalInstabilityError
 from .geometry.cell_mesh import CellMesh
-from .geometry.ghost_kernels import (alpha_boundary, corner_arcs, edge_ghosts, keep_ghosts,
-                                     wrap_y)
+from . import parallel
+from .geometry.ghost_kernels import (alpha_boundary, alpha_boundary_parallel, corner_arcs,
+                                     edge_ghosts, keep_ghosts, wrap_y)
 from .geometry.seam_kernels import box_images, periodic_images
 from .geometry.tracking import anchors_and_frame
 from .initial import box_width
@@ -28,8 +29,10 @@ def alpha_complex(mesh: CellMesh, alpha: float):
     """(boundary edges as index pairs (E, 2), covered mask) of the alpha complex of a cells'
     mesh; the anchors and the frame are not lone cells."""
     _, radius = mesh.circumcentres
-    bnd, covered = alpha_boundary(mesh.triangles, mesh.neighbours, radius, float(alpha),
-                                  len(mesh.points), mesh.frame[0])
+    args = (mesh.triangles, mesh.neighbours, radius, float(alpha), len(mesh.points),
+            mesh.frame[0])
+    bnd, covered = (alpha_boundary_parallel(*args, parallel.CHUNK)
+                    if parallel.use(mesh.frame[0]) else alpha_boundary(*args))
     covered[mesh.frame[0]:mesh.frame[1]] = True
     return bnd, covered
 

@@ -90,8 +90,11 @@ def standard_normals(rng: np.random.Generator, n: int) -> np.ndarray:
 class NoisePaths:
     """The noise paths of one run (see the module docstring)."""
 
-    def __init__(self, rng: np.random.Generator):
+    def __init__(self, rng: np.random.Generator, *, remember: bool = True):
         self.rng = rng
+        # keep each attempt's draws for a rejection (``reject``); a run whose steps are never
+        # rejected (fixed steps without run.adaptive) skips the copies: 1.3 ms a step at 10⁶
+        self.remember = remember
         self._knots: dict[str, list[_Knot]] = {}
         # values drawn during the current attempt: (t1, ids, values) as drawn
         self._pending: dict[str, tuple] = {}
@@ -139,7 +142,8 @@ class NoisePaths:
             out = self._from_knots(knots, ids, x0, float(t0), t1, z, rho, var)
         # kept as drawn (copies: the caller may change its arrays), a knot only if the step
         # is rejected: most steps are accepted, and sorting by id costs more than the draw
-        self._pending[key] = (t1, ids.copy(), out.copy())
+        if self.remember:
+            self._pending[key] = (t1, ids.copy(), out.copy())
         return out
 
     @staticmethod
@@ -185,6 +189,9 @@ class NoisePaths:
     # -- what the scheduler tells it ------------------------------------------------------------
     def reject(self) -> None:
         """The attempted step is rejected: what it drew becomes knowledge of the future."""
+        if not self.remember:  # its draws were not kept: a redo would draw a new path
+            raise RuntimeError("NoisePaths.reject: this run's paths keep no draws "
+                               "(remember=False); only runs that never reject a step may")
         for key, (t1, ids, values) in self._pending.items():
             knots = self._knots.setdefault(key, [])
             knots.append(_Knot(t1, ids, values))

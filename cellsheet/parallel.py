@@ -23,6 +23,7 @@ import os
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import numba  # noqa: E402
+import numpy as np  # noqa: E402
 
 from .errors import SceneError
 
@@ -77,3 +78,28 @@ def use(cells: int) -> bool:
             _applied = _threads
         return True
     return False
+
+
+_pool = None  # Python threads for numpy's own loops (exp_inplace), made at the first use
+
+
+def exp_inplace(x):
+    """``np.exp(x, out=x)`` on ``threads()`` contiguous pieces of ``x`` at once (numpy
+    releases the GIL in its loops). numpy's exp is computed element by element, the same
+    wherever a piece starts (its vector loop masks the tail), so the numbers are those of
+    one call (tested). For the parallel path only: the pair force's gaussian of every edge
+    stays numpy's exp, which a compiled kernel cannot reproduce to the last bit (4.7 ms on
+    one thread at 6·10⁶ edges)."""
+    global _pool
+    k = _threads
+    if k <= 1 or x.ndim != 1 or len(x) < 2 * k * CHUNK:
+        return np.exp(x, out=x)
+    if _pool is None or _pool._max_workers != k:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _pool = ThreadPoolExecutor(k, thread_name_prefix="cellsheet-numpy")
+    cut = [len(x) * p // k for p in range(k + 1)]
+    done = [_pool.submit(np.exp, x[a:b], out=x[a:b]) for a, b in zip(cut, cut[1:])]
+    for d in done:
+        d.result()
+    return x

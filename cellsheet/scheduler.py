@@ -91,8 +91,10 @@ class Simulation:
         self.profile: dict[str, float] = defaultdict(float)
         self._profiling = False
         self._substeps = 0  # substeps taken by the current step (run.adaptive's budget)
-        self.noise = NoisePaths(self.rng)  # increments that survive a rejected step
         self.tolerance = _stepping.Tolerance.of(scene.run)  # None: fixed steps of run.dt
+        # increments that survive a rejected step (only steps that can be rejected keep them)
+        self.noise = NoisePaths(self.rng, remember=bool(scene.run.adaptive
+                                                        or self.tolerance is not None))
         self.controller: _stepping.PIController | None = None  # built at the first step
         # (dt, its mode): the scene's stability limit for adaptive steps, set by the runner
         # (cellsheet.stability.stability_cap; the scheduler does not analyse scenes)

@@ -140,6 +140,23 @@ def test_fixed_steps_draw_what_the_rules_drew_before():
 
 
 # -- the controller ---------------------------------------------------------------------------
+def test_only_runs_that_can_reject_a_step_keep_its_draws():
+    """Fixed steps never reject one, so their draws are not copied for a redo; a rejection
+    there would be a bug, and says so instead of drawing a new path silently."""
+    fixed = Simulation(small())
+    halving = Simulation(small("run.adaptive=true"))
+    controlled = Simulation(small("run.tolerance=0.01"))
+    assert (fixed.noise.remember, halving.noise.remember, controlled.noise.remember) == (
+        False, True, True)
+    fixed.run(3)
+    halving.run(3)
+    for sim in (fixed, halving):
+        sim.noise.wiener("probe", np.arange(4), sim.time, 0.01)
+    assert not fixed.noise._pending and set(halving.noise._pending) == {"probe"}
+    with pytest.raises(RuntimeError, match="keep no draws"):
+        fixed.noise.reject()
+
+
 def test_controller_shrinks_on_rejection_and_never_grows_right_after_one():
     ctl = PIController(dt_min=1e-4, dt_max=0.05, h=0.01)
     ctl.rejected(0.01, 9.0)

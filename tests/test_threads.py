@@ -16,7 +16,8 @@ from hypothesis import strategies as st
 import cellsheet
 from cellsheet import Boundary, parallel
 from cellsheet.errors import SceneError
-from cellsheet.geometry import Geometry, delaunay_kernels, seam_kernels, voronoi_kernels
+from cellsheet.geometry import (Geometry, delaunay_kernels, ghost_kernels, seam_kernels,
+                                voronoi_kernels)
 from cellsheet.geometry.tracking import MeshTracker
 from cellsheet_rules import fused
 from cellsheet_rules import kernels as rule_kernels
@@ -214,6 +215,50 @@ def test_run_starts_parallel(seed, n, chunk, shuffled):
 
 
 @PROPERTY
+@given(seed=seeds, n=st.integers(0, 60), chunk=chunks)
+def test_grouped_starts(seed, n, chunk):
+    """On a list grouped by cell (the per-cell pass's and the contacts' edges), the chunk
+    starts without the grouping check are ``run_starts``'."""
+    i, _ = _grouped_edges(np.random.default_rng(seed), max(n, 1), 7)
+    i = i[:n * 4]
+    np.testing.assert_array_equal(voronoi_kernels.grouped_starts(i, chunk),
+                                  voronoi_kernels.run_starts(i, chunk))
+
+
+@PROPERTY
+@given(seed=seeds, chunk=chunks, alpha=st.floats(1.0, 12.0))
+def test_alpha_boundary(seed, chunk, alpha):
+    """The alpha complex's boundary sides (in the serial kernel's rows) and covered points
+    of a cells' mesh, whatever the chunks; at small alpha many points are lone."""
+    mesh = _geometry(seed).ghosts.mesh
+    args = (mesh.triangles, mesh.neighbours, mesh.circumcentres[1], alpha, len(mesh.points),
+            mesh.frame[0])
+    for w, g in zip(ghost_kernels.alpha_boundary(*args),
+                    ghost_kernels.alpha_boundary_parallel(*args, chunk)):
+        np.testing.assert_array_equal(g, w)
+
+
+@PROPERTY
+@given(seed=seeds, n=st.integers(0, 5000), threads=st.integers(2, 5))
+def test_exp_in_threads(seed, n, threads):
+    """numpy's exp in pieces on Python threads: one call's numbers, wherever the cuts fall
+    (the pair force's gaussian on the parallel path)."""
+    x = np.random.default_rng(seed).normal(0.0, 30.0, n)
+    x[::97] = -np.inf
+    want = np.exp(x)
+    saved = parallel.threads(), parallel.CHUNK
+    parallel.set_threads(threads)
+    parallel.CHUNK = 7
+    try:
+        got = parallel.exp_inplace(x)
+    finally:
+        parallel.set_threads(saved[0])
+        parallel.CHUNK = saved[1]
+    assert got is x
+    np.testing.assert_array_equal(got, want)
+
+
+@PROPERTY
 @given(seed=seeds, n=st.integers(1, 60), chunk=chunks)
 def test_edge_sums(seed, n, chunk):
     rng = np.random.default_rng(seed)
@@ -393,15 +438,18 @@ def test_output_order(seed, chunk):
 
 
 @PROPERTY
-@given(seed=seeds, shake=st.floats(0.0, 0.5), wrap=st.integers(0, 5), chunk=chunks)
-def test_follow_copies(seed, shake, wrap, chunk):
-    """The kept mesh's copies followed to moved cells (some through the seam): the serial
-    kernel's windings, positions, missing copies and counts."""
+@given(seed=seeds, shake=st.floats(0.0, 0.5), wrap=st.integers(0, 5), born=st.integers(0, 9),
+       chunk=chunks)
+def test_follow_copies(seed, shake, wrap, born, chunk):
+    """The kept mesh's copies followed to moved cells (some through the seam, some just
+    born, so lacking every copy): the serial kernel's windings, positions, missing copies
+    and counts."""
     geo = _geometry(seed)
     tracker, b = geo.tracker, geo.boundary
     rng = np.random.default_rng(seed)
     moved = geo.positions + rng.normal(0.0, shake, geo.positions.shape)
     moved[rng.permutation(geo.n)[:wrap], 1] += b.height * 0.9  # jumps across the seam
+    moved = np.concatenate([moved, moved[rng.integers(0, geo.n, born)] + 0.3])
     b.wrap(moved)
     args = (moved, tracker._last_y, tracker._src, tracker._wind, b.height, b.margin,
             *tracker._inner)

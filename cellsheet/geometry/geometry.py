@@ -273,10 +273,10 @@ class Geometry:
     @cached_property
     def neighbour_chunks(self) -> np.ndarray:
         """Chunk bounds of ``neighbours``' edges for the parallel edge sums (``run_starts``
-        of ``neighbours.i``, which the per-cell pass leaves grouped by cell), found once for
-        every rule of the step that runs a twin (only on the parallel path, so with the
-        twin); empty when the edges are not grouped."""
-        return voronoi_kernels.run_starts_parallel(self.neighbours.i, parallel.CHUNK)
+        of ``neighbours.i``, which the per-cell pass leaves grouped by cell, so the grouping
+        is not checked again: ``grouped_starts``), found once for every rule of the step that
+        runs a twin (only on the parallel path, so with the twin)."""
+        return voronoi_kernels.grouped_starts(self.neighbours.i, parallel.CHUNK)
 
     @cached_property
     def coordination(self) -> np.ndarray:
@@ -298,7 +298,7 @@ class Geometry:
         args = (e.src, e.dst, e.length, t.ghost_index, self.ghosts.front, t.points,
                 self.centroids, self.n, DEGENERATE_EDGE)
         if parallel.use(self.n):  # src comes grouped by cell (the per-cell pass)
-            start = voronoi_kernels.run_starts_parallel(e.src, parallel.CHUNK)
+            start = voronoi_kernels.grouped_starts(e.src, parallel.CHUNK)
             if len(start):
                 return voronoi_kernels.front_bias_parallel(*args, start)
         return voronoi_kernels.front_bias(*args)

@@ -6,7 +6,7 @@ them are kept, and the wrap of y into the strip. Conventions: ``delaunay_kernels
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from .delaunay_kernels import _next, _prev
 
@@ -19,14 +19,53 @@ def alpha_boundary(tris, nbr, radius, alpha, k_points, first_fixed):
     and which points belong to no kept triangle."""
     m = tris.shape[0]
     kept = np.empty(m, dtype=np.bool_)
-    for t in range(m):
+    _keep(0, m, tris, radius, alpha, first_fixed, kept)
+    covered = np.zeros(k_points, dtype=np.bool_)
+    nb = _cover(0, m, tris, nbr, kept, covered)
+    edges = np.empty((nb, 2), dtype=np.int64)
+    _sides(0, m, tris, nbr, kept, edges, 0)
+    return edges, covered
+
+
+@njit(cache=True, parallel=True)
+def alpha_boundary_parallel(tris, nbr, radius, alpha, k_points, first_fixed, chunk):
+    """``alpha_boundary`` over chunks of ``chunk`` triangles in parallel: each chunk counts its
+    boundary sides, a serial prefix sum gives each its first row, and each writes its sides in
+    triangle order (the serial kernel's rows). ``covered`` is set by every chunk: threads may
+    store the same True into one point's byte, and nothing else is ever stored there."""
+    m = tris.shape[0]
+    chunks = (m + chunk - 1) // chunk
+    kept = np.empty(m, dtype=np.bool_)
+    for c in prange(chunks):
+        _keep(c * chunk, min(m, (c + 1) * chunk), tris, radius, alpha, first_fixed, kept)
+    covered = np.zeros(k_points, dtype=np.bool_)
+    start = np.zeros(chunks + 1, dtype=np.int64)
+    for c in prange(chunks):
+        start[c + 1] = _cover(c * chunk, min(m, (c + 1) * chunk), tris, nbr, kept, covered)
+    for c in range(chunks):
+        start[c + 1] += start[c]
+    edges = np.empty((start[chunks], 2), dtype=np.int64)
+    for c in prange(chunks):
+        _sides(c * chunk, min(m, (c + 1) * chunk), tris, nbr, kept, edges, start[c])
+    return edges, covered
+
+
+@njit(cache=True)
+def _keep(t0, t1, tris, radius, alpha, first_fixed, kept):
+    """``alpha_boundary``'s kept triangles among t0:t1."""
+    for t in range(t0, t1):
         kept[t] = radius[t] <= alpha
         if (tris[t, 0] >= first_fixed or tris[t, 1] >= first_fixed
                 or tris[t, 2] >= first_fixed):
             kept[t] = False
-    covered = np.zeros(k_points, dtype=np.bool_)
+
+
+@njit(cache=True)
+def _cover(t0, t1, tris, nbr, kept, covered):
+    """The corners of the kept triangles among t0:t1 marked covered; returns how many of
+    their sides are on the boundary."""
     nb = 0
-    for t in range(m):
+    for t in range(t0, t1):
         if not kept[t]:
             continue
         for k in range(3):
@@ -34,9 +73,13 @@ def alpha_boundary(tris, nbr, radius, alpha, k_points, first_fixed):
             o = nbr[t, _prev(k)]
             if o < 0 or not kept[o]:
                 nb += 1
-    edges = np.empty((nb, 2), dtype=np.int64)
-    j = 0
-    for t in range(m):
+    return nb
+
+
+@njit(cache=True)
+def _sides(t0, t1, tris, nbr, kept, edges, j):
+    """The boundary sides of the kept triangles among t0:t1, written from row ``j`` on."""
+    for t in range(t0, t1):
         if not kept[t]:
             continue
         for k in range(3):
@@ -45,7 +88,6 @@ def alpha_boundary(tris, nbr, radius, alpha, k_points, first_fixed):
                 edges[j, 0] = tris[t, k]
                 edges[j, 1] = tris[t, _next(k)]
                 j += 1
-    return edges, covered
 
 
 @njit(cache=True)

@@ -108,7 +108,7 @@ def _move_copies(c0, c1, positions, last_y, src, wind, h, inner_lo, inner_hi, ne
 def follow_copies_parallel(positions, last_y, src, wind, h, margin, inner_lo, inner_hi, chunk):
     """``follow_copies``, the copies moved in chunks of ``chunk`` in parallel (each alone; the
     largest winding and the box check combined over the chunks), the missing ones listed
-    serially."""
+    in chunks too (``_missing_copies_parallel``)."""
     n = positions.shape[0]
     k = src.shape[0]
     new_wind = np.empty(k, dtype=np.int64)
@@ -121,8 +121,70 @@ def follow_copies_parallel(positions, last_y, src, wind, h, margin, inner_lo, in
         widest[c], outside[c] = _move_copies(c * chunk, min(k, (c + 1) * chunk), positions,
                                              last_y, src, wind, h, inner_lo, inner_hi,
                                              new_wind, moved, present)
-    return _missing_copies(positions, h, margin, present, k, new_wind, moved, widest.max(),
-                           outside.any())
+    return _missing_copies_parallel(positions, h, margin, present, k, new_wind, moved,
+                                    widest.max(), outside.any(), chunk)
+
+
+@njit(cache=True, parallel=True)
+def _missing_copies_parallel(positions, h, margin, present, k, new_wind, moved, widest,
+                             outside, chunk):
+    """``_missing_copies`` over chunks of ``chunk`` cells in parallel: each chunk counts the
+    copies it needs and lacks of each winding (0, +1, -1), serial prefix sums give each chunk
+    its first row in each winding's part, and each chunk writes its rows in cell order (the
+    serial kernel's list)."""
+    n = positions.shape[0]
+    chunks = (n + chunk - 1) // chunk
+    count = np.zeros((chunks + 1, 5), dtype=np.int64)  # lacking w=0, needed/lacking +1, -1
+    for c in prange(chunks):
+        _seam_count(c * chunk, min(n, (c + 1) * chunk), positions, h, margin, present,
+                    count[c + 1])
+    for c in range(chunks):
+        for q in range(5):
+            count[c + 1, q] += count[c, q]
+    total = count[chunks]
+    missing = total[0] + total[2] + total[4]
+    add_src = np.empty(missing, dtype=np.int64)
+    add_wind = np.empty(missing, dtype=np.int64)
+    for c in prange(chunks):
+        _seam_fill(c * chunk, min(n, (c + 1) * chunk), positions, h, margin, present,
+                   count[c, 0], total[0] + count[c, 2], total[0] + total[2] + count[c, 4],
+                   add_src, add_wind)
+    stale = k - (n + total[1] + total[3] - missing)
+    return new_wind, moved, add_src, add_wind, stale, widest, outside
+
+
+@njit(cache=True)
+def _seam_count(c0, c1, positions, h, margin, present, out):
+    """Of cells c0:c1: copies of winding 0 lacking, images of winding +1 needed and lacking,
+    of winding -1 needed and lacking (``seam_copies``' rules)."""
+    for i in range(c0, c1):
+        out[0] += not present[i, 1]
+        y = positions[i, 1]
+        if y < margin:
+            out[1] += 1
+            out[2] += not present[i, 2]
+        if y >= h - margin:
+            out[3] += 1
+            out[4] += not present[i, 0]
+
+
+@njit(cache=True)
+def _seam_fill(c0, c1, positions, h, margin, present, j0, j1, j2, add_src, add_wind):
+    """The lacking copies of cells c0:c1, each winding's from its row (j0, j1, j2) on."""
+    for i in range(c0, c1):
+        if not present[i, 1]:
+            add_src[j0] = i
+            add_wind[j0] = 0
+            j0 += 1
+        y = positions[i, 1]
+        if y < margin and not present[i, 2]:
+            add_src[j1] = i
+            add_wind[j1] = 1
+            j1 += 1
+        if y >= h - margin and not present[i, 0]:
+            add_src[j2] = i
+            add_wind[j2] = -1
+            j2 += 1
 
 
 @njit(cache=True)

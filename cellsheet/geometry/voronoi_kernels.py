@@ -448,6 +448,20 @@ def run_starts_parallel(i, chunk):
 
 
 @njit(cache=True, parallel=True)
+def grouped_starts(i, chunk):
+    """``run_starts_parallel`` of an edge list grouped by cell by construction (the per-cell
+    pass's ``src``, the contacts' ``i`` drawn from it, on the parallel path): the same chunk
+    starts without the grouping check, whose read of every edge cost 1 ms of the two at
+    6·10⁶ edges."""
+    e = i.shape[0]
+    chunks = (e + chunk - 1) // chunk
+    start = np.empty(chunks + 1, dtype=np.int64)
+    for c in prange(chunks):
+        start[c] = _run_start(i, c * chunk)
+    return _swallowed(start, e)
+
+
+@njit(cache=True, parallel=True)
 def sum_differences_parallel(i, j, values, n, start):
     """``sum_differences`` over edge chunks ``start`` (``run_starts``): each cell's edges are
     added by one thread, in edge order, from zero: the serial kernel's numbers."""

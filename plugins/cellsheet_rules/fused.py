@@ -290,7 +290,8 @@ def _velocity(rules):
             areas = np.ascontiguousarray(geometry.areas, dtype=np.float64)
             r, a, arg = (pair_exponent_parallel(i, sep, areas, parallel.CHUNK) if threaded
                          else pair_exponent(i, sep, areas))
-            gauss = np.exp(arg, out=arg)  # in place: one array of E fewer to allocate
+            # in place: one array of E fewer to allocate
+            gauss = parallel.exp_inplace(arg) if threaded else np.exp(arg, out=arg)
             two_u0, two_u1, r_a = 2.0 * p.U0, 2.0 * pair.U1, float(p.r_a)
         x_min = x0 = two_k = 0.0
         if wall is not None:

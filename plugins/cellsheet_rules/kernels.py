@@ -95,7 +95,8 @@ def pair_force_sum(i: np.ndarray, sep: np.ndarray, areas: np.ndarray, U0: float,
         start = run_starts_parallel(i, parallel.CHUNK)
         if len(start):
             r, a, arg = _pair_exponent_parallel(i, sep, a_cell, parallel.CHUNK)
-            return _pair_sum_parallel(i, sep, r, a, np.exp(arg), 2.0 * U0, 2.0 * U1,
+            gauss = parallel.exp_inplace(arg)  # arg is not read again
+            return _pair_sum_parallel(i, sep, r, a, gauss, 2.0 * U0, 2.0 * U1,
                                       float(r_a), n, start)
     r, a, arg = _pair_exponent(i, sep, a_cell)
     return _pair_sum(i, sep, r, a, np.exp(arg), 2.0 * U0, 2.0 * U1, float(r_a), n)
