@@ -68,6 +68,13 @@ def threads() -> int:
     return _threads
 
 
+def corner_parts() -> int:
+    """Cell ranges of the per-cell pass's corner lists (``corner_lists_parallel``), one a
+    thread but at most 4: each range's thread reads every triangle, and the lists are the
+    same for any count."""
+    return max(1, min(_threads, 4))
+
+
 def use(cells: int) -> bool:
     """Whether a kernel over a sheet of ``cells`` cells runs its parallel version (and if so,
     numba runs ``threads()`` threads)."""

@@ -124,21 +124,21 @@ def test_threads_setting(monkeypatch):
 
 # -- each parallel kernel against its serial twin ---------------------------------------------
 @PROPERTY
-@given(seed=seeds, chunk=chunks)
-def test_per_cell_pass(seed, chunk):
+@given(seed=seeds, chunk=chunks, parts=st.integers(1, 5))
+def test_per_cell_pass(seed, chunk, parts):
     geo = _geometry(seed)
     t = geo._mesh
     args = (t.points, t.triangles, t.neighbours, t.circumcentres, geo.n, t.frame[0],
             t.frame[1])
     want = voronoi_kernels.voronoi_cells(*args)
-    got = voronoi_kernels.voronoi_cells_parallel(*args, chunk)
+    got = voronoi_kernels.voronoi_cells_parallel(*args, chunk, parts)
     for w, g in zip(want, got):
         np.testing.assert_array_equal(g, w)
     # a cell with an open star and a lost cell are reported as the serial pass reports them
     n = geo.n + 5  # the first ghosts count as cells: their stars reach the hull
     args = (t.points, t.triangles, t.neighbours, t.circumcentres, n, t.frame[0], t.frame[1])
     want = voronoi_kernels.voronoi_cells(*args)
-    got = voronoi_kernels.voronoi_cells_parallel(*args, chunk)
+    got = voronoi_kernels.voronoi_cells_parallel(*args, chunk, parts)
     for w, g in zip(want, got):
         np.testing.assert_array_equal(g, w)
 
@@ -212,6 +212,18 @@ def test_run_starts_parallel(seed, n, chunk, shuffled):
         i[k - 1], i[k] = i[k] + 1, i[k - 1]  # one descent somewhere
     np.testing.assert_array_equal(voronoi_kernels.run_starts_parallel(i, chunk),
                                   voronoi_kernels.run_starts(i, chunk))
+
+
+@PROPERTY
+@given(seed=seeds, n=st.integers(0, 40), m=st.integers(0, 120), parts=st.integers(1, 6))
+def test_corner_lists(seed, n, m, parts):
+    """Each cell's corners in triangle order, their offsets and the first cell in no
+    triangle, however the cells are cut among the threads (some ranges empty, some corners
+    not cells)."""
+    tris = np.random.default_rng(seed).integers(0, n + 5, (m, 3))
+    for w, g in zip(voronoi_kernels.corner_lists(tris, n),
+                    voronoi_kernels.corner_lists_parallel(tris, n, parts)):
+        np.testing.assert_array_equal(g, w)
 
 
 @PROPERTY

@@ -201,7 +201,7 @@ class Geometry:
         if parallel.use(self.n):
             out = voronoi_kernels.voronoi_cells_parallel(
                 t.points, t.triangles, t.neighbours, t.circumcentres, self.n, t.frame[0],
-                t.frame[1], parallel.CHUNK)
+                t.frame[1], parallel.CHUNK, parallel.corner_parts())
         else:
             out = voronoi_kernels.voronoi_cells(t.points, t.triangles, t.neighbours,
                                                 t.circumcentres, self.n, t.frame[0],

@@ -112,6 +112,78 @@ def corner_lists(tris, n):
     return count, ct, ck, lost
 
 
+@njit(cache=True, parallel=True)
+def corner_lists_parallel(tris, n, parts):
+    """``corner_lists`` with the cells cut into ``parts`` ranges, each range's lists built
+    by one thread that reads every triangle and keeps the corners of its own cells: the same
+    lists however the cells are cut (each cell's corners in triangle order). Every thread
+    reads all the triangles, so ``parts`` stays small (``voronoi_cells_parallel``: at most
+    4). Without branches on the corner: a corner of another range (or of no cell) is
+    counted into, and written to, the thread's own scratch slot."""
+    count = np.zeros(n + 1 + parts, dtype=np.int64)  # count[p + 1]; then one scratch a part
+    first = np.empty(parts, dtype=np.int64)
+    for r in prange(parts):  # counts, the first cell without a corner, running sums
+        first[r] = _count_corners(tris, r * n // parts, (r + 1) * n // parts, n + 1 + r,
+                                  count)
+    lost = -1
+    for r in range(parts):
+        if first[r] >= 0:
+            lost = first[r]
+            break
+    for r in range(1, parts):  # each range's end, then its other rows, offset by the sum
+        lo, hi = r * n // parts, (r + 1) * n // parts
+        if hi > lo:
+            count[hi] += count[lo]
+    for r in prange(1, parts):
+        lo, hi = r * n // parts, (r + 1) * n // parts
+        for p in range(lo + 1, hi):
+            count[p] += count[lo]
+    e = count[n]
+    ct = np.empty(e + parts, dtype=np.int64)  # then one scratch row a part
+    ck = np.empty(e + parts, dtype=np.int64)
+    fill = np.empty(n + parts, dtype=np.int64)
+    for r in prange(parts):
+        for p in range(r * n // parts, (r + 1) * n // parts):
+            fill[p] = count[p]
+        fill[n + r] = e + r
+        _fill_corners(tris, r * n // parts, (r + 1) * n // parts, n + r, fill, ct, ck)
+    return count[:n + 1], ct[:e], ck[:e], lost
+
+
+@njit(cache=True)
+def _count_corners(tris, lo, hi, scratch, count):
+    """count[p + 1] += 1 for every corner p in lo:hi (the rest into count[scratch]), then
+    the running sum of count[lo + 1:hi + 1]; returns the first cell of lo:hi in no triangle
+    (-1 if none)."""
+    for t in range(tris.shape[0]):
+        for k in range(3):
+            p = tris[t, k]
+            count[p + 1 if lo <= p < hi else scratch] += 1
+    lost = -1
+    for p in range(lo, hi):
+        if count[p + 1] == 0:
+            lost = p
+            break
+    for p in range(lo + 1, hi):
+        count[p + 1] += count[p]
+    return lost
+
+
+@njit(cache=True)
+def _fill_corners(tris, lo, hi, scratch, fill, ct, ck):
+    """The corners of cells lo:hi at their cells' next free rows (the rest to the row
+    ``fill[scratch]``, which never moves)."""
+    for t in range(tris.shape[0]):
+        for k in range(3):
+            p = tris[t, k]
+            mine = lo <= p < hi
+            slot = p if mine else scratch
+            row = fill[slot]
+            ct[row] = t
+            ck[row] = k
+            fill[slot] = row + mine
+
+
 @njit(cache=True)
 def voronoi_cells(pts, tris, nbr, cc, n, frame0, frame1):
     """Per-cell products for the first ``n`` points (rows frame0:frame1 are a far frame: a
@@ -301,14 +373,15 @@ def _star_sums(p0, p1, pts, tris, nbr, cc, count, ct, ck, frame0, frame1, area, 
 
 
 @njit(cache=True, parallel=True)
-def voronoi_cells_parallel(pts, tris, nbr, cc, n, frame0, frame1, chunk):
+def voronoi_cells_parallel(pts, tris, nbr, cc, n, frame0, frame1, chunk, parts):
     """``voronoi_cells`` with the loop over cells split into chunks of ``chunk`` cells run
     in parallel: each cell's star is sorted and summed by one thread, exactly as the serial
     kernel does it, so every output is the same to the last bit (and the open cell reported
-    is the first one, as there). The corner lists are built serially (``corner_lists``: a
-    scatter in triangle order; built in parallel by walking each cell's star it took four
-    times longer, the walks reading the triangles out of order)."""
-    count, ct, ck, lost = corner_lists(tris, n)
+    is the first one, as there). The corner lists are built by ``corner_lists_parallel`` in
+    ``parts`` cell ranges (``parallel.corner_parts``; built in parallel by walking each
+    cell's star they took four times longer, the walks reading the triangles out of
+    order)."""
+    count, ct, ck, lost = corner_lists_parallel(tris, n, parts)
     e = count[n]
     area = np.empty(n)
     mom = np.empty((n, 2))
