@@ -117,14 +117,15 @@ def corner_lists_parallel(tris, n, parts):
     """``corner_lists`` with the cells cut into ``parts`` ranges, each range's lists built
     by one thread that reads every triangle and keeps the corners of its own cells: the same
     lists however the cells are cut (each cell's corners in triangle order). Every thread
-    reads all the triangles, so ``parts`` stays small (``voronoi_cells_parallel``: at most
-    4). Without branches on the corner: a corner of another range (or of no cell) is
-    counted into, and written to, the thread's own scratch slot."""
-    count = np.zeros(n + 1 + parts, dtype=np.int64)  # count[p + 1]; then one scratch a part
+    reads all the triangles, so ``parts`` stays small (``parallel.corner_parts``: at most
+    4). Its test on each corner is a branch: the triangles come sorted by cell (the kept
+    mesh's order), so a thread meets its own cells in long runs and the branch is
+    predicted; sending the other corners to a scratch slot instead chained every one of
+    them through that slot's memory (the per-cell pass 57 -> 71 ms at 10⁶ cells)."""
+    count = np.zeros(n + 1, dtype=np.int64)
     first = np.empty(parts, dtype=np.int64)
     for r in prange(parts):  # counts, the first cell without a corner, running sums
-        first[r] = _count_corners(tris, r * n // parts, (r + 1) * n // parts, n + 1 + r,
-                                  count)
+        first[r] = _count_corners(tris, r * n // parts, (r + 1) * n // parts, count)
     lost = -1
     for r in range(parts):
         if first[r] >= 0:
@@ -139,26 +140,25 @@ def corner_lists_parallel(tris, n, parts):
         for p in range(lo + 1, hi):
             count[p] += count[lo]
     e = count[n]
-    ct = np.empty(e + parts, dtype=np.int64)  # then one scratch row a part
-    ck = np.empty(e + parts, dtype=np.int64)
-    fill = np.empty(n + parts, dtype=np.int64)
+    ct = np.empty(e, dtype=np.int64)
+    ck = np.empty(e, dtype=np.int64)
+    fill = np.empty(n, dtype=np.int64)
     for r in prange(parts):
         for p in range(r * n // parts, (r + 1) * n // parts):
             fill[p] = count[p]
-        fill[n + r] = e + r
-        _fill_corners(tris, r * n // parts, (r + 1) * n // parts, n + r, fill, ct, ck)
-    return count[:n + 1], ct[:e], ck[:e], lost
+        _fill_corners(tris, r * n // parts, (r + 1) * n // parts, fill, ct, ck)
+    return count, ct, ck, lost
 
 
 @njit(cache=True)
-def _count_corners(tris, lo, hi, scratch, count):
-    """count[p + 1] += 1 for every corner p in lo:hi (the rest into count[scratch]), then
-    the running sum of count[lo + 1:hi + 1]; returns the first cell of lo:hi in no triangle
-    (-1 if none)."""
+def _count_corners(tris, lo, hi, count):
+    """count[p + 1] += 1 for every corner p in lo:hi, then the running sum of
+    count[lo + 1:hi + 1]; returns the first cell of lo:hi in no triangle (-1 if none)."""
     for t in range(tris.shape[0]):
         for k in range(3):
             p = tris[t, k]
-            count[p + 1 if lo <= p < hi else scratch] += 1
+            if lo <= p < hi:
+                count[p + 1] += 1
     lost = -1
     for p in range(lo, hi):
         if count[p + 1] == 0:
@@ -170,18 +170,16 @@ def _count_corners(tris, lo, hi, scratch, count):
 
 
 @njit(cache=True)
-def _fill_corners(tris, lo, hi, scratch, fill, ct, ck):
-    """The corners of cells lo:hi at their cells' next free rows (the rest to the row
-    ``fill[scratch]``, which never moves)."""
+def _fill_corners(tris, lo, hi, fill, ct, ck):
+    """The corners of cells lo:hi, each at its cell's next free row."""
     for t in range(tris.shape[0]):
         for k in range(3):
             p = tris[t, k]
-            mine = lo <= p < hi
-            slot = p if mine else scratch
-            row = fill[slot]
-            ct[row] = t
-            ck[row] = k
-            fill[slot] = row + mine
+            if lo <= p < hi:
+                row = fill[p]
+                ct[row] = t
+                ck[row] = k
+                fill[p] = row + 1
 
 
 @njit(cache=True)
