@@ -447,6 +447,20 @@ def test_output_order(seed, chunk):
     for w, g in zip(seam_kernels.output_order(*args),
                     seam_kernels.output_order_parallel(*args, chunk)):
         np.testing.assert_array_equal(g, w)
+    # a kept mesh without one copy of winding 0 per cell is refused by both alike
+    zero = np.flatnonzero(tracker._wind == 0)
+    rng = np.random.default_rng(seed)
+    a, b = rng.choice(zero, 2, replace=False)
+    shared, outside, lacking = tracker._src.copy(), tracker._src.copy(), tracker._wind.copy()
+    shared[a] = shared[b]  # two copies claim one cell
+    outside[a] = n  # a copy of a cell that is not there
+    lacking[a] = 1  # a cell without a copy of winding 0
+    for src, wind in ((shared, tracker._wind), (outside, tracker._wind), (tracker._src, lacking)):
+        bad = (src, wind, n, tracker._pts, tracker._tris, tracker._nbr)
+        for kernel, extra in ((seam_kernels.output_order, ()),
+                              (seam_kernels.output_order_parallel, (chunk,))):
+            with pytest.raises(ValueError, match="one copy of winding 0 per cell"):
+                kernel(*bad, *extra)
 
 
 @PROPERTY

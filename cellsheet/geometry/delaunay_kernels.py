@@ -144,9 +144,13 @@ def refresh_circumcentres_parallel(pts, tris, cc_old, rad_old, changed, chunk):
     cc = np.empty((m, 2))
     rad = np.empty(m)
     chunks = (m + chunk - 1) // chunk
+    m_old = cc_old.shape[0]
     for c in prange(chunks):
-        _circumcentres_range(c * chunk, min(m, (c + 1) * chunk), pts, tris, cc_old, rad_old,
-                             changed, cc, rad)
+        t0, t1 = c * chunk, min(m, (c + 1) * chunk)
+        kept = min(max(m_old - t0, 0), t1 - t0)  # of these rows, those below the old count
+        _circumcentres_range(0, t1 - t0, pts, tris[t0:t1], cc_old[t0:t0 + kept],
+                             rad_old[t0:t0 + kept], changed[t0:t0 + kept], cc[t0:t1],
+                             rad[t0:t1])
     return cc, rad
 
 

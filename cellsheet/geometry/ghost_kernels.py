@@ -46,7 +46,8 @@ def alpha_boundary_parallel(tris, nbr, radius, alpha, k_points, first_fixed, chu
         start[c + 1] += start[c]
     edges = np.empty((start[chunks], 2), dtype=np.int64)
     for c in prange(chunks):
-        _sides(c * chunk, min(m, (c + 1) * chunk), tris, nbr, kept, edges, start[c])
+        if start[c + 1] > start[c]:  # most chunks lie inside the sheet: not read again
+            _sides(c * chunk, min(m, (c + 1) * chunk), tris, nbr, kept, edges, start[c])
     return edges, covered
 
 

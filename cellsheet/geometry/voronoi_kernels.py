@@ -37,7 +37,8 @@ def with_points_parallel(points, source, gext, gsrc, tris, nbr, chunk):
         _copy_points(c * chunk, min(total, (c + 1) * chunk), points, source, gext, gsrc, ext,
                      owner, ghost_index)
     for c in prange((m + chunk - 1) // chunk):
-        _copy_triangles(c * chunk, min(m, (c + 1) * chunk), tris, nbr, out_t, out_n)
+        t0, t1 = c * chunk, min(m, (c + 1) * chunk)
+        _copy_triangles(0, t1 - t0, tris[t0:t1], nbr[t0:t1], out_t[t0:t1], out_n[t0:t1])
     return ext, owner, ghost_index, out_t, out_n, changed
 
 
@@ -440,8 +441,9 @@ def contacts_parallel(src, dst, length, owner, pts, n, shortest, chunk):
     chunks = (total + chunk - 1) // chunk
     start = np.zeros(chunks + 1, dtype=np.int64)
     for c in prange(chunks):
-        start[c + 1] = _contacts_count(src, dst, length, owner, shortest, c * chunk,
-                                       min(total, (c + 1) * chunk))
+        a, b = c * chunk, min(total, (c + 1) * chunk)
+        start[c + 1] = _contacts_count(src[a:b], dst[a:b], length[a:b], owner, shortest, 0,
+                                       b - a)
     for c in range(chunks):
         start[c + 1] += start[c]
     e = start[chunks]
@@ -450,8 +452,9 @@ def contacts_parallel(src, dst, length, owner, pts, n, shortest, chunk):
     sep = np.empty((e, 2))
     ln = np.empty(e)
     for c in prange(chunks):
-        _contacts_fill(src, dst, length, owner, pts, shortest, c * chunk,
-                       min(total, (c + 1) * chunk), start[c], i, j, sep, ln)
+        a, b, r0, r1 = c * chunk, min(total, (c + 1) * chunk), start[c], start[c + 1]
+        _contacts_fill(src[a:b], dst[a:b], length[a:b], owner, pts, shortest, 0, b - a, 0,
+                       i[r0:r1], j[r0:r1], sep[r0:r1], ln[r0:r1])
     return i, j, sep, ln
 
 
@@ -538,7 +541,8 @@ def sum_differences_parallel(i, j, values, n, start):
     added by one thread, in edge order, from zero: the serial kernel's numbers."""
     out = np.zeros((n, 2))
     for c in prange(start.shape[0] - 1):
-        difference_sums(i, j, values, start[c], start[c + 1], out)
+        a, b = start[c], start[c + 1]
+        difference_sums(i[a:b], j[a:b], values, 0, b - a, out)
     return out
 
 
@@ -547,7 +551,8 @@ def smallest_around_parallel(values, i, j, start):
     """``smallest_around`` over edge chunks ``start`` (``run_starts``)."""
     out = values.copy()
     for c in prange(start.shape[0] - 1):
-        _smallest_runs(values, i, j, start[c], start[c + 1], out)
+        a, b = start[c], start[c + 1]
+        _smallest_runs(values, i[a:b], j[a:b], 0, b - a, out)
     return out
 
 
@@ -557,8 +562,9 @@ def front_bias_parallel(src, dst, length, ghost_index, front, pts, centroids, n,
     """``front_bias`` over edge chunks ``start`` (``run_starts`` of ``src``)."""
     g = np.zeros((n, 2))
     for c in prange(start.shape[0] - 1):
-        _front_sums(src, dst, length, ghost_index, front, pts, centroids, shortest, start[c],
-                    start[c + 1], g)
+        a, b = start[c], start[c + 1]
+        _front_sums(src[a:b], dst[a:b], length[a:b], ghost_index, front, pts, centroids,
+                    shortest, 0, b - a, g)
     for p in prange(n):
         norm = np.hypot(g[p, 0], g[p, 1])
         if norm > 0.0:

@@ -70,7 +70,9 @@ def pair_exponent_parallel(i, sep, areas, chunk):
         _radii(areas, c * chunk, min(n, (c + 1) * chunk), a_cell)
     r, a, arg = np.empty(e), np.empty(e), np.empty(e)
     for c in prange((e + chunk - 1) // chunk):
-        pair_exponents(i, sep, a_cell, c * chunk, min(e, (c + 1) * chunk), r, a, arg)
+        k0, k1 = c * chunk, min(e, (c + 1) * chunk)
+        pair_exponents(i[k0:k1], sep[k0:k1], a_cell, 0, k1 - k0, r[k0:k1], a[k0:k1],
+                       arg[k0:k1])
     return r, a, arg
 
 
@@ -172,8 +174,9 @@ def velocity_pass_parallel(codes, n, velocity, motility, position, x_min, neg_al
     by one thread, in edge order, from zero), then one cell per iteration, in parallel."""
     pair = np.zeros((n, 2))
     for chunk in prange(start.shape[0] - 1):
-        pair_sums(i, sep, r, a, gauss, two_u0, two_u1, r_a, start[chunk], start[chunk + 1],
-                  pair)
+        k0, k1 = start[chunk], start[chunk + 1]
+        pair_sums(i[k0:k1], sep[k0:k1], r[k0:k1], a[k0:k1], gauss[k0:k1], two_u0, two_u1,
+                  r_a, 0, k1 - k0, pair)
     out = np.empty((n, 2))
     for c in prange(n):
         _velocity_cell(c, codes, pair, velocity, motility, position, x_min, neg_alpha1,
@@ -227,7 +230,8 @@ def motility_pass_parallel(codes, n, motility, areas, eta, sigma0, rho0, neg_alp
     iteration, in parallel."""
     diff = np.zeros((n, 2))
     for chunk in prange(start.shape[0] - 1):
-        difference_sums(i, j, motility, start[chunk], start[chunk + 1], diff)
+        k0, k1 = start[chunk], start[chunk + 1]
+        difference_sums(i[k0:k1], j[k0:k1], motility, 0, k1 - k0, diff)
     out = np.empty((n, 2))
     for c in prange(n):
         _motility_cell(c, codes, motility, areas, eta, sigma0, rho0, neg_alpha2, D, front,

@@ -70,7 +70,9 @@ def _pair_exponent_parallel(i, sep, a_cell, chunk):
     e = i.shape[0]
     r, a, arg = np.empty(e), np.empty(e), np.empty(e)
     for c in prange((e + chunk - 1) // chunk):
-        pair_exponents(i, sep, a_cell, c * chunk, min(e, (c + 1) * chunk), r, a, arg)
+        k0, k1 = c * chunk, min(e, (c + 1) * chunk)
+        pair_exponents(i[k0:k1], sep[k0:k1], a_cell, 0, k1 - k0, r[k0:k1], a[k0:k1],
+                       arg[k0:k1])
     return r, a, arg
 
 
@@ -80,7 +82,9 @@ def _pair_sum_parallel(i, sep, r, a, gauss, two_u0, two_u1, r_a, n, start):
     by one thread, in edge order, from zero (the serial kernel's numbers)."""
     out = np.zeros((n, 2))
     for c in prange(start.shape[0] - 1):
-        pair_sums(i, sep, r, a, gauss, two_u0, two_u1, r_a, start[c], start[c + 1], out)
+        k0, k1 = start[c], start[c + 1]
+        pair_sums(i[k0:k1], sep[k0:k1], r[k0:k1], a[k0:k1], gauss[k0:k1], two_u0, two_u1,
+                  r_a, 0, k1 - k0, out)
     return out
 
 
