@@ -134,7 +134,7 @@ class NoisePaths:
         t1 = float(t0) + h
         if not knots:  # the common case: nothing known beyond t0
             if self._relative[key]:
-                out = z * math.sqrt(h)  # the same numbers as √h · ξ
+                out = np.multiply(z, math.sqrt(h), out=z)  # √h · ξ, in the fresh draws
             else:
                 out = float(rho(h)) * x0 + math.sqrt(float(var(h))) * z
         else:
