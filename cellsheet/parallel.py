@@ -69,9 +69,9 @@ def threads() -> int:
 
 
 def corner_parts() -> int:
-    """Cell ranges of the per-cell pass's corner lists (``corner_lists_parallel``), one a
-    thread but at most 4: each range's thread reads every triangle, and the lists are the
-    same for any count."""
+    """Triangle ranges of the per-cell pass's corner lists (``corner_lists_parallel``), one
+    a thread but at most 4 (each range keeps a count per cell); the lists are the same for
+    any count."""
     return max(1, min(_threads, 4))
 
 

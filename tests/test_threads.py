@@ -42,6 +42,12 @@ def threaded(chunk):
         parallel.set_threads(saved[2])
 
 
+def same_outputs(want, got):
+    """Every output of a parallel twin equals its serial kernel's, to the last bit."""
+    for w, g in zip(want, got, strict=True):
+        np.testing.assert_array_equal(g, w)
+
+
 def _state_hash(sim) -> str:
     h = hashlib.sha256()
     h.update(np.int64(sim.step_index).tobytes())
@@ -132,15 +138,13 @@ def test_per_cell_pass(seed, chunk, parts):
             t.frame[1])
     want = voronoi_kernels.voronoi_cells(*args)
     got = voronoi_kernels.voronoi_cells_parallel(*args, chunk, parts)
-    for w, g in zip(want, got):
-        np.testing.assert_array_equal(g, w)
+    same_outputs(want, got)
     # a cell with an open star and a lost cell are reported as the serial pass reports them
     n = geo.n + 5  # the first ghosts count as cells: their stars reach the hull
     args = (t.points, t.triangles, t.neighbours, t.circumcentres, n, t.frame[0], t.frame[1])
     want = voronoi_kernels.voronoi_cells(*args)
     got = voronoi_kernels.voronoi_cells_parallel(*args, chunk, parts)
-    for w, g in zip(want, got):
-        np.testing.assert_array_equal(g, w)
+    same_outputs(want, got)
 
 
 @PROPERTY
@@ -149,11 +153,10 @@ def test_contacts_centroids_front_bias(seed, chunk):
     geo = _geometry(seed)
     t, e, n = geo._mesh, geo._edges, geo.n
     shortest = float(np.quantile(e.length[np.isfinite(e.length)], 0.2))  # drops some edges
-    for w, g in zip(voronoi_kernels.contacts(e.src, e.dst, e.length, t.owner, t.points, n,
-                                             shortest),
-                    voronoi_kernels.contacts_parallel(e.src, e.dst, e.length, t.owner,
-                                                      t.points, n, shortest, chunk)):
-        np.testing.assert_array_equal(g, w)
+    same_outputs(voronoi_kernels.contacts(e.src, e.dst, e.length, t.owner, t.points, n,
+                                          shortest),
+                 voronoi_kernels.contacts_parallel(e.src, e.dst, e.length, t.owner, t.points,
+                                                   n, shortest, chunk))
     c = geo._cells
     np.testing.assert_array_equal(
         voronoi_kernels.centroids_parallel(geo.positions, c.moments, c.areas),
@@ -181,8 +184,7 @@ def test_circumcentres(seed, chunk):
                                                   changed)
     got = delaunay_kernels.refresh_circumcentres_parallel(t.points, t.triangles, cc_old,
                                                           rad_old, changed, chunk)
-    for w, g in zip(want, got):
-        np.testing.assert_array_equal(g, w)
+    same_outputs(want, got)
 
 
 def _grouped_edges(rng, n, per_cell):
@@ -221,9 +223,8 @@ def test_corner_lists(seed, n, m, parts):
     triangle, however the cells are cut among the threads (some ranges empty, some corners
     not cells)."""
     tris = np.random.default_rng(seed).integers(0, n + 5, (m, 3))
-    for w, g in zip(voronoi_kernels.corner_lists(tris, n),
-                    voronoi_kernels.corner_lists_parallel(tris, n, parts)):
-        np.testing.assert_array_equal(g, w)
+    same_outputs(voronoi_kernels.corner_lists(tris, n),
+                 voronoi_kernels.corner_lists_parallel(tris, n, parts))
 
 
 @PROPERTY
@@ -245,9 +246,8 @@ def test_alpha_boundary(seed, chunk, alpha):
     mesh = _geometry(seed).ghosts.mesh
     args = (mesh.triangles, mesh.neighbours, mesh.circumcentres[1], alpha, len(mesh.points),
             mesh.frame[0])
-    for w, g in zip(ghost_kernels.alpha_boundary(*args),
-                    ghost_kernels.alpha_boundary_parallel(*args, chunk)):
-        np.testing.assert_array_equal(g, w)
+    same_outputs(ghost_kernels.alpha_boundary(*args),
+                 ghost_kernels.alpha_boundary_parallel(*args, chunk))
 
 
 @PROPERTY
@@ -444,9 +444,8 @@ def test_output_order(seed, chunk):
     tracker = geo.tracker
     n = geo.n
     args = (tracker._src, tracker._wind, n, tracker._pts, tracker._tris, tracker._nbr)
-    for w, g in zip(seam_kernels.output_order(*args),
-                    seam_kernels.output_order_parallel(*args, chunk)):
-        np.testing.assert_array_equal(g, w)
+    same_outputs(seam_kernels.output_order(*args),
+                 seam_kernels.output_order_parallel(*args, chunk))
     # a kept mesh without one copy of winding 0 per cell is refused by both alike
     zero = np.flatnonzero(tracker._wind == 0)
     rng = np.random.default_rng(seed)
@@ -479,9 +478,8 @@ def test_follow_copies(seed, shake, wrap, born, chunk):
     b.wrap(moved)
     args = (moved, tracker._last_y, tracker._src, tracker._wind, b.height, b.margin,
             *tracker._inner)
-    for w, g in zip(seam_kernels.follow_copies(*args),
-                    seam_kernels.follow_copies_parallel(*args, chunk)):
-        np.testing.assert_array_equal(g, w)
+    same_outputs(seam_kernels.follow_copies(*args),
+                 seam_kernels.follow_copies_parallel(*args, chunk))
 
 
 @PROPERTY
@@ -496,22 +494,18 @@ def test_per_row_loops_on_long_lists(seed, extra, chunk):
     areas = rng.uniform(-1.0, 20.0, n)
     a_cell = np.sqrt(np.maximum(areas, 0.0) / np.pi)
     with np.errstate(divide="ignore", invalid="ignore"):
-        for w, g in zip(fused.pair_exponent(i, sep, areas),
-                        fused.pair_exponent_parallel(i, sep, areas, chunk)):
-            np.testing.assert_array_equal(g, w)
-        for w, g in zip(rule_kernels._pair_exponent(i, sep, a_cell),
-                        rule_kernels._pair_exponent_parallel(i, sep, a_cell, chunk)):
-            np.testing.assert_array_equal(g, w)
+        same_outputs(fused.pair_exponent(i, sep, areas),
+                     fused.pair_exponent_parallel(i, sep, areas, chunk))
+        same_outputs(rule_kernels._pair_exponent(i, sep, a_cell),
+                     rule_kernels._pair_exponent_parallel(i, sep, a_cell, chunk))
     k = n + n // 3
     src = np.concatenate([rng.permutation(n), rng.integers(0, n, k - n)])
     wind = np.concatenate([np.zeros(n, dtype=np.int64), rng.choice([-1, 1], k - n)])
     pts = rng.normal(size=(k + 7, 2))
     tris = rng.integers(0, k + 7, (2 * k, 3))
     nbr = rng.integers(-1, 2 * k, (2 * k, 3))
-    for w, g in zip(seam_kernels.output_order(src, wind, n, pts, tris, nbr),
-                    seam_kernels.output_order_parallel(src, wind, n, pts, tris, nbr,
-                                                       chunk)):
-        np.testing.assert_array_equal(g, w)
+    same_outputs(seam_kernels.output_order(src, wind, n, pts, tris, nbr),
+                 seam_kernels.output_order_parallel(src, wind, n, pts, tris, nbr, chunk))
 
 
 @pytest.mark.parametrize("scene, sets", [

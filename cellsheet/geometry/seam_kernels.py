@@ -234,57 +234,13 @@ def _output_rows(src, wind, n, total):
 
 
 @njit(cache=True, parallel=True)
-def _output_rows_parallel(src, wind, n, total, chunk):
-    """``_output_rows`` in chunks of ``chunk`` copies: each chunk counts its copies of
-    winding 0 (and any out of range) and its images, a serial prefix sum gives each chunk
-    its first image row, then each chunk writes its rows. The same rows, and the same
-    ``ValueError`` when they do not work out: n copies of winding 0, every one in range,
-    fill every cell's row exactly when no two share a cell (checked after the writes)."""
-    k = src.shape[0]
-    chunks = (k + chunk - 1) // chunk
-    count = np.zeros((chunks + 1, 3), dtype=np.int64)  # winding 0, images, out of range
-    for c in prange(chunks):
-        for q in range(c * chunk, min(k, (c + 1) * chunk)):
-            if wind[q] == 0:
-                count[c + 1, 0] += 1
-                count[c + 1, 2] += src[q] < 0 or src[q] >= n
-            else:
-                count[c + 1, 1] += 1
-    for c in range(chunks):
-        for q in range(3):
-            count[c + 1, q] += count[c, q]
-    if count[chunks, 0] != n or count[chunks, 2] > 0:
-        raise ValueError("the kept mesh has not one copy of winding 0 per cell")
-    order = np.empty(total, dtype=np.int64)
-    for c in prange((n + chunk - 1) // chunk):
-        for r in range(c * chunk, min(n, (c + 1) * chunk)):
-            order[r] = -1
-    for c in prange(chunks):
-        j = n + count[c, 1]
-        for q in range(c * chunk, min(k, (c + 1) * chunk)):
-            if wind[q] == 0:
-                order[src[q]] = q
-            else:
-                order[j] = q
-                j += 1
-    for r in range(k, total):
-        order[r] = r
-    missed = np.zeros(max(chunks, 1), dtype=np.bool_)
-    for c in prange((n + chunk - 1) // chunk):
-        for r in range(c * chunk, min(n, (c + 1) * chunk)):
-            if order[r] < 0:  # two copies of winding 0 of one cell left another's row
-                missed[c] = True
-    if missed.any():
-        raise ValueError("the kept mesh has not one copy of winding 0 per cell")
-    return order
-
-
-@njit(cache=True, parallel=True)
 def output_order_parallel(src, wind, n, pts, tris, nbr, chunk):
-    """``output_order`` in chunks of ``chunk`` rows, in parallel: its rows
-    (``_output_rows_parallel``), then the points and triangles relabelled."""
+    """``output_order``: its rows found serially (a running count of the images: 0.8 ms at
+    10⁶ cells; in parallel chunks, whose loops numba compiles slower inside a prange, 2 ms on
+    2 threads), the points and triangles relabelled in chunks of ``chunk`` rows, in
+    parallel."""
     total = pts.shape[0]
-    order = _output_rows_parallel(src, wind, n, total, chunk)
+    order = _output_rows(src, wind, n, total)
     label = np.empty(total, dtype=np.int64)
     out_pts = np.empty((total, 2))
     source = np.empty(total, dtype=np.int64)

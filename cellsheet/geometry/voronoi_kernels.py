@@ -115,68 +115,89 @@ def corner_lists(tris, n):
 
 @njit(cache=True, parallel=True)
 def corner_lists_parallel(tris, n, parts):
-    """``corner_lists`` with the cells cut into ``parts`` ranges, each range's lists built
-    by one thread that reads every triangle and keeps the corners of its own cells: the same
-    lists however the cells are cut (each cell's corners in triangle order). Every thread
-    reads all the triangles, so ``parts`` stays small (``parallel.corner_parts``: at most
-    4). Its test on each corner is a branch: the triangles come sorted by cell (the kept
-    mesh's order), so a thread meets its own cells in long runs and the branch is
-    predicted; sending the other corners to a scratch slot instead chained every one of
-    them through that slot's memory (the per-cell pass 57 -> 71 ms at 10⁶ cells)."""
+    """``corner_lists`` with the triangles cut into ``parts`` ranges, each counted and then
+    written by one thread: each range counts its corners of every cell in its own array; a
+    cell's corners then start with those of range 0, then range 1, and so on, which is
+    triangle order, so the lists are the same however the triangles are cut. Each thread
+    reads only its own triangles (cutting the cells instead, every thread read all of
+    them); ``parts`` arrays of ``n`` counts are the memory this takes
+    (``parallel.corner_parts``: at most 4)."""
+    m = tris.shape[0]
+    per = np.zeros((parts, n), dtype=np.int64)  # corners of each cell in each range
+    for r in prange(parts):
+        _count_corners(tris, r * m // parts, (r + 1) * m // parts, n, per[r])
     count = np.zeros(n + 1, dtype=np.int64)
-    first = np.empty(parts, dtype=np.int64)
-    for r in prange(parts):  # counts, the first cell without a corner, running sums
-        first[r] = _count_corners(tris, r * n // parts, (r + 1) * n // parts, count)
+    first = np.full(parts, -1, dtype=np.int64)
+    for q in prange(parts):  # cells cut into ranges: totals, first cell without a corner
+        first[q] = _cell_totals(per, q * n // parts, (q + 1) * n // parts, count)
     lost = -1
-    for r in range(parts):
-        if first[r] >= 0:
-            lost = first[r]
+    for q in range(parts):
+        if first[q] >= 0:
+            lost = first[q]
             break
-    for r in range(1, parts):  # each range's end, then its other rows, offset by the sum
-        lo, hi = r * n // parts, (r + 1) * n // parts
+    for q in range(1, parts):  # each range's end, then its other rows, offset by the sum
+        lo, hi = q * n // parts, (q + 1) * n // parts
         if hi > lo:
             count[hi] += count[lo]
-    for r in prange(1, parts):
-        lo, hi = r * n // parts, (r + 1) * n // parts
-        for p in range(lo + 1, hi):
-            count[p] += count[lo]
+    for q in prange(parts):  # the rows before each cell, then each range's first free row
+        _cell_starts(per, q * n // parts, (q + 1) * n // parts, q > 0, count)
     e = count[n]
     ct = np.empty(e, dtype=np.int64)
     ck = np.empty(e, dtype=np.int64)
-    fill = np.empty(n, dtype=np.int64)
     for r in prange(parts):
-        for p in range(r * n // parts, (r + 1) * n // parts):
-            fill[p] = count[p]
-        _fill_corners(tris, r * n // parts, (r + 1) * n // parts, fill, ct, ck)
+        _fill_corners(tris, r * m // parts, (r + 1) * m // parts, n, per[r], ct, ck)
     return count, ct, ck, lost
 
 
 @njit(cache=True)
-def _count_corners(tris, lo, hi, count):
-    """count[p + 1] += 1 for every corner p in lo:hi, then the running sum of
-    count[lo + 1:hi + 1]; returns the first cell of lo:hi in no triangle (-1 if none)."""
-    for t in range(tris.shape[0]):
+def _count_corners(tris, t0, t1, n, per):
+    """per[p] += 1 for every corner p < n of triangles t0:t1."""
+    for t in range(t0, t1):
         for k in range(3):
             p = tris[t, k]
-            if lo <= p < hi:
-                count[p + 1] += 1
+            if p < n:
+                per[p] += 1
+
+
+@njit(cache=True)
+def _cell_totals(per, lo, hi, count):
+    """count[p + 1] = the corners of cell p in all ranges, for p in lo:hi, then their running
+    sum over lo:hi; returns the first of these cells in no triangle (-1 if none)."""
     lost = -1
     for p in range(lo, hi):
-        if count[p + 1] == 0:
+        c = 0
+        for r in range(per.shape[0]):
+            c += per[r, p]
+        count[p + 1] = c
+        if c == 0 and lost < 0:
             lost = p
-            break
     for p in range(lo + 1, hi):
         count[p + 1] += count[p]
     return lost
 
 
 @njit(cache=True)
-def _fill_corners(tris, lo, hi, fill, ct, ck):
-    """The corners of cells lo:hi, each at its cell's next free row."""
-    for t in range(tris.shape[0]):
+def _cell_starts(per, lo, hi, offset, count):
+    """For cells lo:hi: their first row (``count``, offset by the rows before ``lo`` when
+    ``offset``), then in ``per`` each range's first free row of the cell."""
+    base = count[lo] if offset else 0
+    for p in range(lo, hi):
+        if offset and p > lo:
+            count[p] += base
+        row = count[p]
+        for r in range(per.shape[0]):
+            c = per[r, p]
+            per[r, p] = row
+            row += c
+
+
+@njit(cache=True)
+def _fill_corners(tris, t0, t1, n, fill, ct, ck):
+    """The corners p < n of triangles t0:t1, each at its cell's next free row in ``fill``."""
+    for t in range(t0, t1):
         for k in range(3):
             p = tris[t, k]
-            if lo <= p < hi:
+            if p < n:
                 row = fill[p]
                 ct[row] = t
                 ck[row] = k
@@ -377,7 +398,7 @@ def voronoi_cells_parallel(pts, tris, nbr, cc, n, frame0, frame1, chunk, parts):
     in parallel: each cell's star is sorted and summed by one thread, exactly as the serial
     kernel does it, so every output is the same to the last bit (and the open cell reported
     is the first one, as there). The corner lists are built by ``corner_lists_parallel`` in
-    ``parts`` cell ranges (``parallel.corner_parts``; built in parallel by walking each
+    ``parts`` triangle ranges (``parallel.corner_parts``; built in parallel by walking each
     cell's star they took four times longer, the walks reading the triangles out of
     order)."""
     count, ct, ck, lost = corner_lists_parallel(tris, n, parts)
