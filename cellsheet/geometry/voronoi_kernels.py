@@ -86,6 +86,8 @@ def corner_lists(tris, n):
     """Each cell's corners (triangle, position), grouped by cell in triangle order: (the
     offsets (n + 1,), the triangles, the positions, the first cell in no triangle or -1)."""
     m = tris.shape[0]
+    if m >= 2**31:  # ct holds triangle numbers as int32 (a mesh this big fills no memory)
+        raise ValueError("more than 2^31 triangles")
     count = np.zeros(n + 1, dtype=np.int64)
     for t in range(m):
         for k in range(3):
@@ -100,8 +102,8 @@ def corner_lists(tris, n):
     for p in range(n):
         count[p + 1] += count[p]
     e = count[n]
-    ct = np.empty(e, dtype=np.int64)  # corner: triangle and position, grouped by cell
-    ck = np.empty(e, dtype=np.int64)
+    ct = np.empty(e, dtype=np.int32)  # triangle numbers: below 2³¹ (checked above)  # corner: triangle and position, grouped by cell
+    ck = np.empty(e, dtype=np.int8)  # a corner's position, 0 to 2: an eighth of the bytes
     fill = count[:n].copy()
     for t in range(m):
         for k in range(3):
@@ -123,6 +125,8 @@ def corner_lists_parallel(tris, n, parts):
     them); ``parts`` arrays of ``n`` counts are the memory this takes
     (``parallel.corner_parts``: at most 4)."""
     m = tris.shape[0]
+    if m >= 2**31:  # ct holds triangle numbers as int32 (a mesh this big fills no memory)
+        raise ValueError("more than 2^31 triangles")
     per = np.zeros((parts, n), dtype=np.int64)  # corners of each cell in each range
     for r in prange(parts):
         _count_corners(tris, r * m // parts, (r + 1) * m // parts, n, per[r])
@@ -142,8 +146,8 @@ def corner_lists_parallel(tris, n, parts):
     for q in prange(parts):  # the rows before each cell, then each range's first free row
         _cell_starts(per, q * n // parts, (q + 1) * n // parts, q > 0, count)
     e = count[n]
-    ct = np.empty(e, dtype=np.int64)
-    ck = np.empty(e, dtype=np.int64)
+    ct = np.empty(e, dtype=np.int32)  # triangle numbers: below 2³¹ (checked above)
+    ck = np.empty(e, dtype=np.int8)  # a corner's position, 0 to 2: an eighth of the bytes
     for r in prange(parts):
         _fill_corners(tris, r * m // parts, (r + 1) * m // parts, n, per[r], ct, ck)
     return count, ct, ck, lost
