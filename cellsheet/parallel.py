@@ -88,6 +88,17 @@ def use(cells: int) -> bool:
 
 
 _pool = None  # Python threads for numpy's own loops (exp_inplace), made at the first use
+_pool_size = 0
+
+
+def _forget_pool() -> None:
+    """A forked child has none of its parent's threads: its first ``exp_inplace`` makes its
+    own pool (the parent's would wait forever on threads that do not exist there)."""
+    global _pool, _pool_size
+    _pool, _pool_size = None, 0
+
+
+os.register_at_fork(after_in_child=_forget_pool)
 
 
 def exp_inplace(x):
@@ -96,17 +107,23 @@ def exp_inplace(x):
     wherever a piece starts (its vector loop masks the tail), so the numbers are those of
     one call (tested). For the parallel path only: the pair force's gaussian of every edge
     stays numpy's exp, which a compiled kernel cannot reproduce to the last bit (4.7 ms on
-    one thread at 6·10⁶ edges)."""
-    global _pool
+    one thread at 6·10⁶ edges). Where no pool can be had (the interpreter shutting down),
+    one call does it."""
+    global _pool, _pool_size
     k = _threads
     if k <= 1 or x.ndim != 1 or len(x) < 2 * k * CHUNK:
         return np.exp(x, out=x)
-    if _pool is None or _pool._max_workers != k:
+    if _pool is None or _pool_size != k:
         from concurrent.futures import ThreadPoolExecutor
 
-        _pool = ThreadPoolExecutor(k, thread_name_prefix="cellsheet-numpy")
+        _pool, _pool_size = ThreadPoolExecutor(k, thread_name_prefix="cellsheet-numpy"), k
     cut = [len(x) * p // k for p in range(k + 1)]
-    done = [_pool.submit(np.exp, x[a:b], out=x[a:b]) for a, b in zip(cut, cut[1:])]
+    done = []
+    for a, b in zip(cut, cut[1:]):
+        try:
+            done.append(_pool.submit(np.exp, x[a:b], out=x[a:b]))
+        except RuntimeError:  # no new threads after interpreter shutdown: this piece here
+            np.exp(x[a:b], out=x[a:b])
     for d in done:
         d.result()
     return x

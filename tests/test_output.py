@@ -234,3 +234,31 @@ def test_frames_are_flushed_and_readable_mid_run(tmp_path):
     assert seen["position_rows"] == seen["rows"]
     with h5py.File(path, "r") as f:
         assert list(f["frames/step"][:]) == [0, 5, 10, 15, 16]
+
+
+@pytest.mark.parametrize("dtype, values", [
+    ("i4", np.array([2**31 + 5, -2**40, 7], dtype=np.int64)),  # clamped by HDF5, not wrapped
+    ("i4", np.array([np.inf, 1e20, -3.7])),
+    ("u1", np.array([-1 / 256, 300.0, 2.0])),
+    ("?", np.array([2, 0, 1], dtype=np.int64)),
+    ("f8", [1, 2, 3]),
+    ("i8", np.array([1, 2, 3], dtype=np.int32)),
+    ("S16", np.array([b"ab", b"c"], dtype="S16")),
+    ("f8", np.zeros(0)),
+])
+def test_a_frame_append_stores_what_h5pys_assignment_stored(tmp_path, dtype, values):
+    """The writer's low-level appends store the bytes h5py's resize and slice assignment
+    stored, conversions to another dtype included (HDF5 converts in both)."""
+    writer = FrameWriter.__new__(FrameWriter)
+    with h5py.File(tmp_path / "a.h5", "w") as f:
+        old = f.create_dataset("old", shape=(0,), maxshape=(None,), dtype=dtype)
+        f.create_dataset("new", shape=(0,), maxshape=(None,), dtype=dtype)
+        writer.file = f
+        for _ in range(2):  # a second append lands after the first
+            n = old.shape[0]
+            old.resize(n + len(values), axis=0)
+            old[n:] = values
+            writer._append("new", values)
+        assert writer._length("new") == old.shape[0] == f["new"].shape[0]
+        assert f["new"][()].tobytes() == old[()].tobytes()
+        assert f["new"].dtype == old.dtype

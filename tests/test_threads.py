@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import os
+import signal
+import time
 
 import attrs
 
@@ -43,9 +46,11 @@ def threaded(chunk):
 
 
 def same_outputs(want, got):
-    """Every output of a parallel twin equals its serial kernel's, to the last bit."""
+    """Every output of a parallel twin equals its serial kernel's, to the last bit and in
+    its dtype."""
     for w, g in zip(want, got, strict=True):
         np.testing.assert_array_equal(g, w)
+        assert np.asarray(g).dtype == np.asarray(w).dtype
 
 
 def _state_hash(sim) -> str:
@@ -228,6 +233,20 @@ def test_corner_lists(seed, n, m, parts):
 
 
 @PROPERTY
+@given(seed=seeds, chunk=chunks, parallel_path=st.booleans())
+def test_edges_come_grouped_by_cell(seed, chunk, parallel_path):
+    """What ``grouped_starts`` relies on without checking: the per-cell pass's edges and the
+    contacts drawn from them come grouped by cell (i non-decreasing), on either path."""
+    pts, height = lattice(9, 12, jitter=0.15, seed=seed)
+    b = Boundary(height=height)
+    with threaded(chunk) if parallel_path else contextlib.nullcontext():
+        geo = Geometry(pts, b, tracker=MeshTracker(b))
+        src, i = geo._edges.src, geo.neighbours.i
+    assert np.all(np.diff(src) >= 0) and np.all(np.diff(i) >= 0)
+    assert len(np.unique(i)) == geo.n  # every cell has a contact, each in one run
+
+
+@PROPERTY
 @given(seed=seeds, n=st.integers(0, 60), chunk=chunks)
 def test_grouped_starts(seed, n, chunk):
     """On a list grouped by cell (the per-cell pass's and the contacts' edges), the chunk
@@ -255,8 +274,11 @@ def test_alpha_boundary(seed, chunk, alpha):
 def test_exp_in_threads(seed, n, threads):
     """numpy's exp in pieces on Python threads: one call's numbers, wherever the cuts fall
     (the pair force's gaussian on the parallel path)."""
-    x = np.random.default_rng(seed).normal(0.0, 30.0, n)
+    rng = np.random.default_rng(seed)
+    # the pair force's arguments -(r/a)^2, down to where exp underflows, and some extremes
+    x = np.where(rng.random(n) < 0.5, rng.normal(0.0, 30.0, n), -rng.uniform(0.0, 800.0, n))
     x[::97] = -np.inf
+    x[5::211] = np.nan
     want = np.exp(x)
     saved = parallel.threads(), parallel.CHUNK
     parallel.set_threads(threads)
@@ -268,6 +290,51 @@ def test_exp_in_threads(seed, n, threads):
         parallel.CHUNK = saved[1]
     assert got is x
     np.testing.assert_array_equal(got, want)
+
+
+def test_exp_in_threads_when_no_thread_can_start():
+    """A pool that takes no more work (the interpreter shutting down) leaves each piece to
+    the caller: one call's numbers, and no piece taken twice."""
+    x = -np.linspace(0.0, 50.0, 4 * parallel.CHUNK + 7)
+    want = np.exp(x)
+    saved = parallel.threads()
+    parallel.set_threads(2)
+    try:
+        parallel.exp_inplace(x.copy())
+        parallel._pool.shutdown()
+        np.testing.assert_array_equal(parallel.exp_inplace(x.copy()), want)
+    finally:
+        parallel._forget_pool()
+        parallel.set_threads(saved)
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="no fork here")
+def test_exp_in_threads_after_a_fork():
+    """A forked child (a process pool's worker) has none of its parent's pool threads: its
+    exp in pieces makes its own pool instead of waiting forever on the parent's."""
+    x = -np.linspace(0.0, 50.0, 4 * parallel.CHUNK + 7)  # long enough to be cut in pieces
+    want = np.exp(x)
+    saved = parallel.threads()
+    parallel.set_threads(2)
+    try:
+        # the parent's pool with all its threads (a long first piece keeps the first busy
+        # while the second piece is handed out), then waiting idle, as between two steps
+        parallel.exp_inplace(-np.linspace(0.0, 50.0, 2_000_000))
+        time.sleep(0.2)
+        read, write = os.pipe()
+        pid = os.fork()
+        if pid == 0:  # the child: at most 20 s, then it is killed
+            signal.alarm(20)
+            ok = np.array_equal(parallel.exp_inplace(x.copy()), want)
+            os.write(write, b"1" if ok else b"0")
+            os._exit(0)
+        os.close(write)
+        _, status = os.waitpid(pid, 0)
+        answer = os.read(read, 1)
+        os.close(read)
+    finally:
+        parallel.set_threads(saved)
+    assert os.WIFEXITED(status) and answer == b"1"
 
 
 @PROPERTY

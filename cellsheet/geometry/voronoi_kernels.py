@@ -551,7 +551,7 @@ def grouped_starts(i, chunk):
     """``run_starts_parallel`` of an edge list grouped by cell by construction (the per-cell
     pass's ``src``, the contacts' ``i`` drawn from it, on the parallel path): the same chunk
     starts without the grouping check, whose read of every edge cost 1 ms of the two at
-    6·10⁶ edges."""
+    6·10⁶ edges (the grouping itself is tested: ``test_edges_come_grouped_by_cell``)."""
     e = i.shape[0]
     chunks = (e + chunk - 1) // chunk
     start = np.empty(chunks + 1, dtype=np.int64)

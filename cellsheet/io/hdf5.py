@@ -381,8 +381,9 @@ class FrameWriter(Rule):
     def _append(self, name: str, values) -> None:
         """Append ``values`` to dataset ``name`` (rows along axis 0) with h5py's low-level
         calls: a third of the time of the high-level resize and slice assignment (18 against
-        53 µs for 1500 rows), the same bytes (converted to the dataset's dtype by numpy
-        first, as the high-level assignment does)."""
+        53 µs for 1500 rows), the same bytes: values of another dtype are converted by HDF5
+        on the way, as the high-level assignment has them converted (an int64 beyond an int32
+        dataset's range is clamped, not wrapped as numpy would)."""
         dsid = h5py.h5d.open(self._file.id, name.encode())
         values = np.asarray(values)
         if dsid.dtype.fields is not None or dsid.dtype.kind == "O":  # none in a frame
@@ -392,7 +393,7 @@ class FrameWriter(Rule):
             ds[n:] = values
             self._rows[name] = n + len(values)
             return
-        values = np.ascontiguousarray(values, dtype=dsid.dtype)
+        values = np.ascontiguousarray(values)
         n = self._length(name)
         self._extend(dsid, (n + len(values), *dsid.shape[1:]))
         self._put(dsid, n, values)
@@ -403,7 +404,8 @@ class FrameWriter(Rule):
         dsid.set_extent(shape)
 
     def _put(self, dsid, row: int, values) -> None:
-        """``values`` (C-ordered, the dataset's dtype) written from ``row`` on."""
+        """``values`` (C-ordered; HDF5 converts them to the dataset's dtype) written from
+        ``row`` on."""
         if len(values):
             space = dsid.get_space()
             space.select_hyperslab((row,) + (0,) * (values.ndim - 1), values.shape)
