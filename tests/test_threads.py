@@ -545,8 +545,15 @@ def test_follow_copies(seed, shake, wrap, born, chunk):
     b.wrap(moved)
     args = (moved, tracker._last_y, tracker._src, tracker._wind, b.height, b.margin,
             *tracker._inner)
-    same_outputs(seam_kernels.follow_copies(*args),
-                 seam_kernels.follow_copies_parallel(*args, chunk))
+    want = seam_kernels.follow_copies(*args)
+    same_outputs(want, seam_kernels.follow_copies_parallel(*args, chunk))
+    # the missing copies are the ones seam_copies asks for that no kept copy is, in its order
+    wind, add_src, add_wind, stale = want[0], want[2], want[3], want[4]
+    have = {(int(c), int(w)) for c, w in zip(tracker._src, wind)}
+    need = list(zip(*(a.tolist() for a in seam_kernels.seam_copies(moved, b.height,
+                                                                     b.margin))))
+    assert list(zip(add_src.tolist(), add_wind.tolist())) == [q for q in need if q not in have]
+    assert stale == len(tracker._src) - (len(need) - len(add_src))
 
 
 @PROPERTY

@@ -48,55 +48,20 @@ def refresh_circumcentres(pts, tris, cc_old, rad_old, changed):
     Each is computed relative to the corner opposite the longest edge: its two edge vectors
     are the short ones, so the cross product keeps its digits even for slivers whose other
     corners nearly coincide. Ties go to the corner that sorts first, so the result does not
-    depend on how a triangle is stored. (One loop with the arithmetic written out: numba
-    makes a helper that writes arrays or returns a tuple two to three times slower here.)"""
+    depend on how a triangle is stored. (``_circumcentres_range`` is one loop with the
+    arithmetic written out: numba made a helper that writes arrays or returns a tuple per
+    triangle two to three times slower.)"""
     m = tris.shape[0]
-    m_old = cc_old.shape[0]
     cc = np.empty((m, 2))
     rad = np.empty(m)
-    for t in range(m):
-        if t < m_old and not changed[t]:
-            cc[t, 0] = cc_old[t, 0]
-            cc[t, 1] = cc_old[t, 1]
-            rad[t] = rad_old[t]
-            continue
-        best = 0
-        longest = -1.0
-        for k in range(3):  # edge opposite corner k joins corners k+1 and k+2
-            b = tris[t, _next(k)]
-            c = tris[t, _prev(k)]
-            dx = pts[c, 0] - pts[b, 0]
-            dy = pts[c, 1] - pts[b, 1]
-            ln = dx * dx + dy * dy
-            if ln > longest or (ln == longest and _before(pts, tris[t, k], tris[t, best])):
-                longest = ln
-                best = k
-        a = tris[t, best]
-        b = tris[t, _next(best)]
-        c = tris[t, _prev(best)]
-        abx = pts[b, 0] - pts[a, 0]
-        aby = pts[b, 1] - pts[a, 1]
-        acx = pts[c, 0] - pts[a, 0]
-        acy = pts[c, 1] - pts[a, 1]
-        d = 2.0 * (abx * acy - aby * acx)
-        ab2 = abx * abx + aby * aby
-        ac2 = acx * acx + acy * acy
-        if d == 0.0:
-            ux = np.inf
-            uy = np.inf
-        else:
-            ux = (acy * ab2 - aby * ac2) / d
-            uy = (abx * ac2 - acx * ab2) / d
-        cc[t, 0] = pts[a, 0] + ux
-        cc[t, 1] = pts[a, 1] + uy
-        rad[t] = np.sqrt(ux * ux + uy * uy)
+    _circumcentres_range(0, m, pts, tris, cc_old, rad_old, changed, cc, rad)
     return cc, rad
 
 
 @njit(cache=True)
 def _circumcentres_range(t0, t1, pts, tris, cc_old, rad_old, changed, cc, rad):
-    """``refresh_circumcentres``'s loop over triangles t0:t1, written into ``cc``/``rad``
-    (the same operations in the same order)."""
+    """``refresh_circumcentres``' loop over triangles t0:t1, written into ``cc``/``rad`` (its
+    parallel twin hands each chunk its slices, from 0)."""
     m_old = cc_old.shape[0]
     for t in range(t0, t1):
         if t < m_old and not changed[t]:

@@ -189,22 +189,19 @@ def _seam_fill(c0, c1, positions, h, margin, present, j0, j1, j2, add_src, add_w
 
 @njit(cache=True)
 def _missing_copies(positions, h, margin, present, k, new_wind, moved, widest, outside):
-    """``follow_copies``' result: the copies the strip needs (``seam_copies``) that are not
-    ``present``, in that order, and the count of stale ones."""
-    need_src, need_wind = seam_copies(positions, h, margin)
-    missing = 0
-    for r in range(need_src.shape[0]):
-        missing += not present[need_src[r], need_wind[r] + 1]
+    """``follow_copies``' result: the copies the strip needs (``seam_copies``' rules and
+    order: windings 0, then +1, then -1, cells ascending) that are not ``present``, and the
+    count of stale ones. The loops of ``_missing_copies_parallel``, over all cells as one
+    chunk."""
+    n = positions.shape[0]
+    count = np.zeros(5, dtype=np.int64)
+    _seam_count(0, n, positions, h, margin, present, count)
+    missing = count[0] + count[2] + count[4]
     add_src = np.empty(missing, dtype=np.int64)
     add_wind = np.empty(missing, dtype=np.int64)
-    j = 0
-    for r in range(need_src.shape[0]):
-        if not present[need_src[r], need_wind[r] + 1]:
-            add_src[j] = need_src[r]
-            add_wind[j] = need_wind[r]
-            j += 1
-    needed = need_src.shape[0]
-    stale = k - (needed - missing)
+    _seam_fill(0, n, positions, h, margin, present, 0, count[0], count[0] + count[2],
+               add_src, add_wind)
+    stale = k - (n + count[1] + count[3] - missing)
     return new_wind, moved, add_src, add_wind, stale, widest, outside
 
 

@@ -102,7 +102,7 @@ def corner_lists(tris, n):
     for p in range(n):
         count[p + 1] += count[p]
     e = count[n]
-    ct = np.empty(e, dtype=np.int32)  # triangle numbers: below 2³¹ (checked above)  # corner: triangle and position, grouped by cell
+    ct = np.empty(e, dtype=np.int32)  # triangle numbers: below 2³¹ (checked above)
     ck = np.empty(e, dtype=np.int8)  # a corner's position, 0 to 2: an eighth of the bytes
     fill = count[:n].copy()
     for t in range(m):
@@ -540,10 +540,7 @@ def run_starts_parallel(i, chunk):
         unsorted[c] = _descends(i, max(c * chunk, 1), min((c + 1) * chunk, e))
     if unsorted.any():
         return np.empty(0, dtype=np.int64)
-    start = np.empty(chunks + 1, dtype=np.int64)
-    for c in prange(chunks):
-        start[c] = _run_start(i, c * chunk)
-    return _swallowed(start, e)
+    return grouped_starts(i, chunk)
 
 
 @njit(cache=True, parallel=True)
