@@ -48,22 +48,22 @@ def refresh_circumcentres(pts, tris, cc_old, rad_old, changed):
     Each is computed relative to the corner opposite the longest edge: its two edge vectors
     are the short ones, so the cross product keeps its digits even for slivers whose other
     corners nearly coincide. Ties go to the corner that sorts first, so the result does not
-    depend on how a triangle is stored. (``_circumcentres_range`` is one loop with the
+    depend on how a triangle is stored. (``_circumcentres_into`` is one loop with the
     arithmetic written out: numba made a helper that writes arrays or returns a tuple per
     triangle two to three times slower.)"""
     m = tris.shape[0]
     cc = np.empty((m, 2))
     rad = np.empty(m)
-    _circumcentres_range(0, m, pts, tris, cc_old, rad_old, changed, cc, rad)
+    _circumcentres_into(pts, tris, cc_old, rad_old, changed, cc, rad)
     return cc, rad
 
 
 @njit(cache=True)
-def _circumcentres_range(t0, t1, pts, tris, cc_old, rad_old, changed, cc, rad):
-    """``refresh_circumcentres``' loop over triangles t0:t1, written into ``cc``/``rad`` (its
-    parallel twin hands each chunk its slices, from 0)."""
+def _circumcentres_into(pts, tris, cc_old, rad_old, changed, cc, rad):
+    """``refresh_circumcentres``' loop over the triangles given, written into ``cc``/``rad``
+    (its parallel twin hands each chunk its slices)."""
     m_old = cc_old.shape[0]
-    for t in range(t0, t1):
+    for t in range(tris.shape[0]):
         if t < m_old and not changed[t]:
             cc[t, 0] = cc_old[t, 0]
             cc[t, 1] = cc_old[t, 1]
@@ -113,9 +113,8 @@ def refresh_circumcentres_parallel(pts, tris, cc_old, rad_old, changed, chunk):
     for c in prange(chunks):
         t0, t1 = c * chunk, min(m, (c + 1) * chunk)
         kept = min(max(m_old - t0, 0), t1 - t0)  # of these rows, those below the old count
-        _circumcentres_range(0, t1 - t0, pts, tris[t0:t1], cc_old[t0:t0 + kept],
-                             rad_old[t0:t0 + kept], changed[t0:t0 + kept], cc[t0:t1],
-                             rad[t0:t1])
+        _circumcentres_into(pts, tris[t0:t1], cc_old[t0:t0 + kept], rad_old[t0:t0 + kept],
+                            changed[t0:t0 + kept], cc[t0:t1], rad[t0:t1])
     return cc, rad
 
 

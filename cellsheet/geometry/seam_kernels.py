@@ -249,8 +249,7 @@ def output_order_parallel(src, wind, n, pts, tris, nbr, chunk):
     m = tris.shape[0]
     for c in prange((m + chunk - 1) // chunk):
         t0, t1 = c * chunk, min(m, (c + 1) * chunk)
-        _relabel_triangles(0, t1 - t0, label, tris[t0:t1], nbr[t0:t1], out_tris[t0:t1],
-                           out_nbr[t0:t1])
+        _relabel_triangles(label, tris[t0:t1], nbr[t0:t1], out_tris[t0:t1], out_nbr[t0:t1])
     return label, out_pts, source, out_tris, out_nbr
 
 
@@ -270,7 +269,7 @@ def output_order(src, wind, n, pts, tris, nbr):
     _relabel_points(0, total, order, src, pts, label, out_pts, source)
     out_tris = np.empty_like(tris)
     out_nbr = np.empty_like(nbr)
-    _relabel_triangles(0, tris.shape[0], label, tris, nbr, out_tris, out_nbr)
+    _relabel_triangles(label, tris, nbr, out_tris, out_nbr)
     return label, out_pts, source, out_tris, out_nbr
 
 
@@ -287,9 +286,9 @@ def _relabel_points(r0, r1, order, src, pts, label, out_pts, source):
 
 
 @njit(cache=True)
-def _relabel_triangles(t0, t1, label, tris, nbr, out_tris, out_nbr):
-    """``output_order``'s triangles t0:t1 in output rows, and their adjacency copied."""
-    for t in range(t0, t1):
+def _relabel_triangles(label, tris, nbr, out_tris, out_nbr):
+    """``output_order``'s triangles given, in output rows, and their adjacency copied."""
+    for t in range(tris.shape[0]):
         for i in range(3):
             out_tris[t, i] = label[tris[t, i]]
             out_nbr[t, i] = nbr[t, i]

@@ -24,7 +24,7 @@ def with_points(points, source, gext, gsrc, tris, nbr):
     (points, owner, ghost_index, tris, nbr, changed)."""
     ext, owner, ghost_index, out_t, out_n, changed = _room_for(points, gext, tris)
     _copy_points(0, ext.shape[0], points, source, gext, gsrc, ext, owner, ghost_index)
-    _copy_triangles(0, tris.shape[0], tris, nbr, out_t, out_n)
+    _copy_triangles(tris, nbr, out_t, out_n)
     return ext, owner, ghost_index, out_t, out_n, changed
 
 
@@ -38,7 +38,7 @@ def with_points_parallel(points, source, gext, gsrc, tris, nbr, chunk):
                      owner, ghost_index)
     for c in prange((m + chunk - 1) // chunk):
         t0, t1 = c * chunk, min(m, (c + 1) * chunk)
-        _copy_triangles(0, t1 - t0, tris[t0:t1], nbr[t0:t1], out_t[t0:t1], out_n[t0:t1])
+        _copy_triangles(tris[t0:t1], nbr[t0:t1], out_t[t0:t1], out_n[t0:t1])
     return ext, owner, ghost_index, out_t, out_n, changed
 
 
@@ -72,10 +72,10 @@ def _copy_points(r0, r1, points, source, gext, gsrc, ext, owner, ghost_index):
 
 
 @njit(cache=True)
-def _copy_triangles(t0, t1, tris, nbr, out_t, out_n):
-    """``with_points``' triangles t0:t1 and their adjacency (loops: a slice assignment costs
-    seconds of compilation)."""
-    for t in range(t0, t1):
+def _copy_triangles(tris, nbr, out_t, out_n):
+    """``with_points``' copy of the triangles given and their adjacency (loops: a slice
+    assignment costs seconds of compilation)."""
+    for t in range(tris.shape[0]):
         for c in range(3):
             out_t[t, c] = tris[t, c]
             out_n[t, c] = nbr[t, c]
@@ -449,9 +449,9 @@ def centroids_parallel(positions, moments, areas):
 
 
 @njit(cache=True)
-def _contacts_count(src, dst, length, owner, shortest, k0, k1):
+def _contacts_count(src, dst, length, owner, shortest):
     e = 0
-    for k in range(k0, k1):
+    for k in range(dst.shape[0]):
         if owner[dst[k]] >= 0 and length[k] > shortest:
             e += 1
     return e
@@ -467,8 +467,7 @@ def contacts_parallel(src, dst, length, owner, pts, n, shortest, chunk):
     start = np.zeros(chunks + 1, dtype=np.int64)
     for c in prange(chunks):
         a, b = c * chunk, min(total, (c + 1) * chunk)
-        start[c + 1] = _contacts_count(src[a:b], dst[a:b], length[a:b], owner, shortest, 0,
-                                       b - a)
+        start[c + 1] = _contacts_count(src[a:b], dst[a:b], length[a:b], owner, shortest)
     for c in range(chunks):
         start[c + 1] += start[c]
     e = start[chunks]
@@ -478,8 +477,8 @@ def contacts_parallel(src, dst, length, owner, pts, n, shortest, chunk):
     ln = np.empty(e)
     for c in prange(chunks):
         a, b, r0, r1 = c * chunk, min(total, (c + 1) * chunk), start[c], start[c + 1]
-        _contacts_fill(src[a:b], dst[a:b], length[a:b], owner, pts, shortest, 0, b - a, 0,
-                       i[r0:r1], j[r0:r1], sep[r0:r1], ln[r0:r1])
+        _contacts_fill(src[a:b], dst[a:b], length[a:b], owner, pts, shortest, i[r0:r1],
+                       j[r0:r1], sep[r0:r1], ln[r0:r1])
     return i, j, sep, ln
 
 
@@ -564,7 +563,7 @@ def sum_differences_parallel(i, j, values, n, start):
     out = np.zeros((n, 2))
     for c in prange(start.shape[0] - 1):
         a, b = start[c], start[c + 1]
-        difference_sums(i[a:b], j[a:b], values, 0, b - a, out)
+        difference_sums(i[a:b], j[a:b], values, out)
     return out
 
 
@@ -574,7 +573,7 @@ def smallest_around_parallel(values, i, j, start):
     out = values.copy()
     for c in prange(start.shape[0] - 1):
         a, b = start[c], start[c + 1]
-        _smallest_runs(values, i[a:b], j[a:b], 0, b - a, out)
+        _smallest_runs(values, i[a:b], j[a:b], out)
     return out
 
 
@@ -586,7 +585,7 @@ def front_bias_parallel(src, dst, length, ghost_index, front, pts, centroids, n,
     for c in prange(start.shape[0] - 1):
         a, b = start[c], start[c + 1]
         _front_sums(src[a:b], dst[a:b], length[a:b], ghost_index, front, pts, centroids,
-                    shortest, 0, b - a, g)
+                    shortest, g)
     for p in prange(n):
         norm = np.hypot(g[p, 0], g[p, 1])
         if norm > 0.0:
@@ -610,23 +609,25 @@ def centroids(positions, moments, areas):
 def contacts(src, dst, length, owner, pts, n, shortest):
     """The edges between cells (not ghosts) whose dual Voronoi edge is longer than
     ``shortest``: rows i, neighbour cells j, separations r_i - r_j, edge lengths."""
-    e = _contacts_count(src, dst, length, owner, shortest, 0, src.shape[0])
+    e = _contacts_count(src, dst, length, owner, shortest)
     i = np.empty(e, dtype=np.int64)
     j = np.empty(e, dtype=np.int64)
     sep = np.empty((e, 2))
     ln = np.empty(e)
-    _contacts_fill(src, dst, length, owner, pts, shortest, 0, src.shape[0], 0, i, j, sep, ln)
+    _contacts_fill(src, dst, length, owner, pts, shortest, i, j, sep, ln)
     return i, j, sep, ln
 
 
-# -- the edge loops of the kernels below, over edges k0:k1 ---------------------------------------
-# The serial kernel runs one over every edge, its parallel twin one per chunk from a prange:
-# the same operations in the same order, and a loop compiled on its own (inside a prange
-# body, numba compiled these loops three to four times slower).
+# -- the edge loops of the kernels below, over the edges they are given --------------------------
+# The serial kernel runs one over every edge, its parallel twin one per chunk from a prange,
+# on that chunk's slices: the same operations in the same order, and a loop compiled on its
+# own (inside a prange body numba compiled these loops three to four times slower, and over
+# a range of the whole arrays from an offset 10-25 % slower).
 @njit(cache=True)
-def _contacts_fill(src, dst, length, owner, pts, shortest, k0, k1, row, i, j, sep, ln):
-    """``contacts``' rows of edges k0:k1, from output row ``row`` on."""
-    for k in range(k0, k1):
+def _contacts_fill(src, dst, length, owner, pts, shortest, i, j, sep, ln):
+    """``contacts``' rows of the edges given, in order, from the first of ``i`` on."""
+    row = 0
+    for k in range(dst.shape[0]):
         w = dst[k]
         if owner[w] >= 0 and length[k] > shortest:
             p = src[k]
@@ -639,9 +640,9 @@ def _contacts_fill(src, dst, length, owner, pts, shortest, k0, k1, row, i, j, se
 
 
 @njit(cache=True)
-def _front_sums(src, dst, length, ghost_index, front, pts, centroids, shortest, k0, k1, g):
-    """``front_bias``'s sums of edges k0:k1 into ``g``."""
-    for k in range(k0, k1):
+def _front_sums(src, dst, length, ghost_index, front, pts, centroids, shortest, g):
+    """``front_bias``'s sums of the edges given into ``g``."""
+    for k in range(src.shape[0]):
         gi = ghost_index[dst[k]]
         if gi >= 0 and length[k] > shortest and front[gi]:
             p = src[k]
@@ -650,8 +651,11 @@ def _front_sums(src, dst, length, ghost_index, front, pts, centroids, shortest, 
 
 
 @njit(cache=True)
-def _smallest_runs(values, i, j, k, e, out):
-    """``smallest_around``'s running minima of edges k:e (whole runs of a cell) into ``out``."""
+def _smallest_runs(values, i, j, out):
+    """``smallest_around``'s running minima of the edges given (whole runs of a cell) into
+    ``out``."""
+    k = 0
+    e = i.shape[0]
     while k < e:  # the edges come grouped by i: one running minimum per run
         c = i[k]
         low = out[c]
@@ -664,9 +668,9 @@ def _smallest_runs(values, i, j, k, e, out):
 
 
 @njit(cache=True)
-def difference_sums(i, j, values, k0, k1, out):
-    """``sum_differences``' sums of edges k0:k1 into ``out``."""
-    for k in range(k0, k1):
+def difference_sums(i, j, values, out):
+    """``sum_differences``' sums of the edges given into ``out``."""
+    for k in range(i.shape[0]):
         a = i[k]
         b = j[k]
         out[a, 0] += values[b, 0] - values[a, 0]
@@ -678,8 +682,7 @@ def front_bias(src, dst, length, ghost_index, front, pts, centroids, n, shortest
     """g_i: the unit vector of the summed vectors from each cell's centroid to the front
     ghosts it shares a Voronoi edge with (zero for cells that touch none)."""
     g = np.zeros((n, 2))
-    _front_sums(src, dst, length, ghost_index, front, pts, centroids, shortest, 0,
-                src.shape[0], g)
+    _front_sums(src, dst, length, ghost_index, front, pts, centroids, shortest, g)
     for p in range(n):
         norm = np.hypot(g[p, 0], g[p, 1])
         if norm > 0.0:
@@ -694,7 +697,7 @@ def smallest_around(values, i, j):
     """For each cell, the smallest of its own value and those of its neighbours j over the
     edges i -> j (a NaN anywhere in that set wins, as with ``np.minimum``)."""
     out = values.copy()
-    _smallest_runs(values, i, j, 0, i.shape[0], out)
+    _smallest_runs(values, i, j, out)
     return out
 
 
@@ -703,5 +706,5 @@ def sum_differences(i, j, values, n):
     """(n, 2): for each cell i, the sum over its edges i -> j of values[j] - values[i], added
     edge by edge in order (the same rounding as ``sum_per_cell`` of the differences)."""
     out = np.zeros((n, 2))
-    difference_sums(i, j, values, 0, i.shape[0], out)
+    difference_sums(i, j, values, out)
     return out

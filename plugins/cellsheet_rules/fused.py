@@ -56,7 +56,7 @@ def pair_exponent(i, sep, areas):
     a_cell = np.empty(areas.shape[0])
     _radii(areas, 0, areas.shape[0], a_cell)
     r, a, arg = np.empty(e), np.empty(e), np.empty(e)
-    pair_exponents(i, sep, a_cell, 0, e, r, a, arg)
+    pair_exponents(i, sep, a_cell, r, a, arg)
     return r, a, arg
 
 
@@ -71,8 +71,7 @@ def pair_exponent_parallel(i, sep, areas, chunk):
     r, a, arg = np.empty(e), np.empty(e), np.empty(e)
     for c in prange((e + chunk - 1) // chunk):
         k0, k1 = c * chunk, min(e, (c + 1) * chunk)
-        pair_exponents(i[k0:k1], sep[k0:k1], a_cell, 0, k1 - k0, r[k0:k1], a[k0:k1],
-                       arg[k0:k1])
+        pair_exponents(i[k0:k1], sep[k0:k1], a_cell, r[k0:k1], a[k0:k1], arg[k0:k1])
     return r, a, arg
 
 
@@ -159,7 +158,7 @@ def velocity_pass(codes, n, velocity, motility, position, x_min, neg_alpha1, kap
     """(n, 2): the terms ``codes`` of dv/dt added in that order from zero; the pair force's
     edge loop is ``kernels.pair_sums``, the wall's ``kernels.wall_push``'s."""
     pair = np.zeros((n, 2))
-    pair_sums(i, sep, r, a, gauss, two_u0, two_u1, r_a, 0, i.shape[0], pair)
+    pair_sums(i, sep, r, a, gauss, two_u0, two_u1, r_a, pair)
     out = np.empty((n, 2))
     for c in range(n):
         _velocity_cell(c, codes, pair, velocity, motility, position, x_min, neg_alpha1,
@@ -176,7 +175,7 @@ def velocity_pass_parallel(codes, n, velocity, motility, position, x_min, neg_al
     for chunk in prange(start.shape[0] - 1):
         k0, k1 = start[chunk], start[chunk + 1]
         pair_sums(i[k0:k1], sep[k0:k1], r[k0:k1], a[k0:k1], gauss[k0:k1], two_u0, two_u1,
-                  r_a, 0, k1 - k0, pair)
+                  r_a, pair)
     out = np.empty((n, 2))
     for c in prange(n):
         _velocity_cell(c, codes, pair, velocity, motility, position, x_min, neg_alpha1,
@@ -215,7 +214,7 @@ def motility_pass(codes, n, motility, areas, eta, sigma0, rho0, neg_alpha2, D, f
     """(n, 2): the terms ``codes`` of dm/dt added in that order from zero; the noise is
     ``kernels.ou_drift``'s, the alignment's edge loop ``difference_sums``."""
     diff = np.zeros((n, 2))
-    difference_sums(i, j, motility, 0, i.shape[0], diff)
+    difference_sums(i, j, motility, diff)
     out = np.empty((n, 2))
     for c in range(n):
         _motility_cell(c, codes, motility, areas, eta, sigma0, rho0, neg_alpha2, D, front,
@@ -231,7 +230,7 @@ def motility_pass_parallel(codes, n, motility, areas, eta, sigma0, rho0, neg_alp
     diff = np.zeros((n, 2))
     for chunk in prange(start.shape[0] - 1):
         k0, k1 = start[chunk], start[chunk + 1]
-        difference_sums(i[k0:k1], j[k0:k1], motility, 0, k1 - k0, diff)
+        difference_sums(i[k0:k1], j[k0:k1], motility, diff)
     out = np.empty((n, 2))
     for c in prange(n):
         _motility_cell(c, codes, motility, areas, eta, sigma0, rho0, neg_alpha2, D, front,

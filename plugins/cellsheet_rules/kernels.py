@@ -17,9 +17,9 @@ from cellsheet.geometry.voronoi_kernels import run_starts_parallel
 
 
 @njit(cache=True, error_model="numpy")  # IEEE division, as numpy
-def pair_exponents(i, sep, a_cell, k0, k1, r, a, arg):
-    """Edges k0:k1: distance r, the repulsive scale a of the cell i, and -(r/a)²."""
-    for k in range(k0, k1):
+def pair_exponents(i, sep, a_cell, r, a, arg):
+    """The edges given: distance r, the repulsive scale a of the cell i, and -(r/a)²."""
+    for k in range(i.shape[0]):
         rk = np.hypot(sep[k, 0], sep[k, 1])
         ak = a_cell[i[k]]
         q = rk / ak
@@ -33,16 +33,17 @@ def _pair_exponent(i, sep, a_cell):
     """Per edge: distance r, the repulsive scale a of the cell i, and -(r/a)²."""
     e = i.shape[0]
     r, a, arg = np.empty(e), np.empty(e), np.empty(e)
-    pair_exponents(i, sep, a_cell, 0, e, r, a, arg)
+    pair_exponents(i, sep, a_cell, r, a, arg)
     return r, a, arg
 
 
 @njit(cache=True, error_model="numpy")  # IEEE division, as numpy
-def pair_sums(i, sep, r, a, gauss, two_u0, two_u1, r_a, k0, k1, out):
-    """F(r)/r · (r_i - r_j) of edges k0:k1 added into ``out[i]``, F = 2U0 r/a² e^{-(r/a)²} -
-    2U1 (r-a-r_a)₊: the serial sum runs it over every edge, the parallel one per chunk (a
-    loop compiled on its own: inside a prange body numba compiles it several times slower)."""
-    for k in range(k0, k1):
+def pair_sums(i, sep, r, a, gauss, two_u0, two_u1, r_a, out):
+    """F(r)/r · (r_i - r_j) of the edges given added into ``out[i]``, F = 2U0 r/a²
+    e^{-(r/a)²} - 2U1 (r-a-r_a)₊: the serial sum runs it over every edge, the parallel one
+    over each chunk's slices (a loop compiled on its own: inside a prange body numba
+    compiles it several times slower)."""
+    for k in range(i.shape[0]):
         rk = r[k]
         if rk > 0:
             ak = a[k]
@@ -60,7 +61,7 @@ def pair_sums(i, sep, r, a, gauss, two_u0, two_u1, r_a, k0, k1, out):
 def _pair_sum(i, sep, r, a, gauss, two_u0, two_u1, r_a, n):
     """Σ over edges of F(r)/r · (r_i - r_j) into cell i (``pair_sums``)."""
     out = np.zeros((n, 2))
-    pair_sums(i, sep, r, a, gauss, two_u0, two_u1, r_a, 0, i.shape[0], out)
+    pair_sums(i, sep, r, a, gauss, two_u0, two_u1, r_a, out)
     return out
 
 
@@ -71,8 +72,7 @@ def _pair_exponent_parallel(i, sep, a_cell, chunk):
     r, a, arg = np.empty(e), np.empty(e), np.empty(e)
     for c in prange((e + chunk - 1) // chunk):
         k0, k1 = c * chunk, min(e, (c + 1) * chunk)
-        pair_exponents(i[k0:k1], sep[k0:k1], a_cell, 0, k1 - k0, r[k0:k1], a[k0:k1],
-                       arg[k0:k1])
+        pair_exponents(i[k0:k1], sep[k0:k1], a_cell, r[k0:k1], a[k0:k1], arg[k0:k1])
     return r, a, arg
 
 
@@ -84,7 +84,7 @@ def _pair_sum_parallel(i, sep, r, a, gauss, two_u0, two_u1, r_a, n, start):
     for c in prange(start.shape[0] - 1):
         k0, k1 = start[c], start[c + 1]
         pair_sums(i[k0:k1], sep[k0:k1], r[k0:k1], a[k0:k1], gauss[k0:k1], two_u0, two_u1,
-                  r_a, 0, k1 - k0, out)
+                  r_a, out)
     return out
 
 
