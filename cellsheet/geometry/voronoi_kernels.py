@@ -587,10 +587,7 @@ def front_bias_parallel(src, dst, length, ghost_index, front, pts, centroids, n,
         _front_sums(src[a:b], dst[a:b], length[a:b], ghost_index, front, pts, centroids,
                     shortest, g)
     for p in prange(n):
-        norm = np.hypot(g[p, 0], g[p, 1])
-        if norm > 0.0:
-            g[p, 0] = g[p, 0] / norm
-            g[p, 1] = g[p, 1] / norm
+        _unit_row(g, p)
     return g
 
 
@@ -684,11 +681,18 @@ def front_bias(src, dst, length, ghost_index, front, pts, centroids, n, shortest
     g = np.zeros((n, 2))
     _front_sums(src, dst, length, ghost_index, front, pts, centroids, shortest, g)
     for p in range(n):
-        norm = np.hypot(g[p, 0], g[p, 1])
-        if norm > 0.0:
-            g[p, 0] = g[p, 0] / norm
-            g[p, 1] = g[p, 1] / norm
+        _unit_row(g, p)
     return g
+
+
+@njit(cache=True, inline="always")
+def _unit_row(g, p):
+    """Row p of ``g`` scaled to unit length (a zero row stays zero): ``front_bias``' last
+    step, in both twins."""
+    norm = np.hypot(g[p, 0], g[p, 1])
+    if norm > 0.0:
+        g[p, 0] = g[p, 0] / norm
+        g[p, 1] = g[p, 1] / norm
 
 
 # -- reductions over the neighbour edges --------------------------------------------------------
