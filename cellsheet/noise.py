@@ -33,10 +33,13 @@ continues bit-identically.
 
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
 from numba import njit
+
+from . import parallel
 
 TIME_EPS = 1e-12  # relative: two times closer than this (in hr, scaled by 1 + |t|) are one
 
@@ -64,7 +67,7 @@ class _Knot:
         return hit, self.values[pos]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)  # nogil: drawn ahead on a spare thread (NoisePaths.ahead)
 def _normals(gen, n):
     out = np.empty((n, 2))
     for i in range(n):
@@ -87,6 +90,23 @@ def standard_normals(rng: np.random.Generator, n: int) -> np.ndarray:
     return rng.standard_normal((n, 2))
 
 
+def _same_state(a, b) -> bool:
+    """Two ``bit_generator.state`` values alike (dicts of ints, strings and, for Philox and
+    MT19937, arrays)."""
+    if isinstance(a, dict):
+        return (isinstance(b, dict) and a.keys() == b.keys()
+                and all(_same_state(a[k], b[k]) for k in a))
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return np.array_equal(a, b)
+    return type(a) is type(b) and a == b
+
+
+def _draw_ahead(twin: np.random.Generator, n: int):
+    """The normals ``standard_normals(twin, n)`` and the state of ``twin`` after them."""
+    z = _normals(twin, n)
+    return z, twin.bit_generator.state
+
+
 class NoisePaths:
     """The noise paths of one run (see the module docstring)."""
 
@@ -100,6 +120,11 @@ class NoisePaths:
         self._pending: dict[str, tuple] = {}
         self._relative: dict[str, bool] = {}  # Wiener knots are increments from the accepted time
         self.from_knots = 0  # requests answered from knots (a diagnostic, not checkpointed)
+        # the next draw, begun on a spare thread (ahead): (rows, rng state it starts from,
+        # future of (normals, rng state after them)), or None
+        self._ahead = None
+        self._drew = False  # a draw since the last ``ahead``
+        self.drawn_ahead = 0  # draws answered by an ahead draw (a diagnostic)
 
     # -- the processes ------------------------------------------------------------------------
     def wiener(self, key: str, ids: np.ndarray, t0: float, h: float) -> np.ndarray:
@@ -125,10 +150,52 @@ class NoisePaths:
 
         return self._sample(key, ids, np.asarray(x0, dtype=np.float64), t0, h, rho, var)
 
+    # -- the draws ------------------------------------------------------------------------------
+    def ahead(self, n: int) -> None:
+        """Begin the stream's next ``standard_normals(rng, n)`` now, on a spare thread, from a
+        copy of the generator: a step on several threads (``run.threads``) calls this at its
+        start, and the draw (serial by definition: its order defines the numbers; 20 ms at
+        10⁶ cells) then runs beside the step's serial parts. The next draw takes it only if it
+        is of ``n`` rows and the generator is still in the state the copy started from, i.e.
+        it is exactly the draw it would have made, and then leaves the generator where that
+        draw would have; anything else (another size, a rule or division that drew from
+        ``sim.rng`` in between, a restored state) draws as always. Only where the previous
+        step drew (a scene without noise starts no thread), on several threads, from
+        ``parallel.MIN_CELLS`` cells and for numpy's own ``Generator``."""
+        drew, self._drew = self._drew, False
+        self._drop_ahead()
+        if (not drew or parallel.threads() < 2 or n < parallel.MIN_CELLS
+                or type(self.rng) is not np.random.Generator):
+            return
+        state = self.rng.bit_generator.state
+        future = parallel.ahead(_draw_ahead, copy.deepcopy(self.rng), int(n))
+        if future is not None:
+            self._ahead = (int(n), state, future)
+
+    def _drop_ahead(self) -> None:
+        if self._ahead is not None:
+            self._ahead[2].cancel()  # a draw not yet begun is not made; a begun one is ignored
+            self._ahead = None
+
+    def _normals(self, n: int) -> np.ndarray:
+        """The next ``standard_normals(rng, n)`` of the stream: the one drawn ahead if it is
+        that draw (``ahead``), else drawn here."""
+        self._drew = True
+        pending, self._ahead = self._ahead, None
+        if pending is not None:
+            rows, state, future = pending
+            if rows == n and _same_state(self.rng.bit_generator.state, state):
+                z, after = future.result()
+                self.rng.bit_generator.state = after
+                self.drawn_ahead += 1
+                return z
+            future.cancel()
+        return standard_normals(self.rng, n)
+
     def _sample(self, key, ids, x0, t0, h, rho, var) -> np.ndarray:
         ids = np.asarray(ids, dtype=np.int64)
         n = len(ids)
-        z = standard_normals(self.rng, n)  # always one draw per cell and component
+        z = self._normals(n)  # always one draw per cell and component
         knots = self._knots.get(key)
         h = float(h)  # the step itself: (t0 + h) − t0 need not round to h
         t1 = float(t0) + h

@@ -89,16 +89,34 @@ def use(cells: int) -> bool:
 
 _pool = None  # Python threads for numpy's own loops (exp_inplace), made at the first use
 _pool_size = 0
+_spare = None  # one Python thread for work drawn ahead of its use (``ahead``)
 
 
 def _forget_pool() -> None:
     """A forked child has none of its parent's threads: its first ``exp_inplace`` makes its
     own pool (the parent's would wait forever on threads that do not exist there)."""
-    global _pool, _pool_size
-    _pool, _pool_size = None, 0
+    global _pool, _pool_size, _spare
+    _pool, _pool_size, _spare = None, 0, None
 
 
 os.register_at_fork(after_in_child=_forget_pool)
+
+
+def ahead(fn, *args):
+    """``fn(*args)`` started on a spare Python thread (its own, apart from ``exp_inplace``'s
+    pool, so the two never queue behind each other): a future, or None where no thread can
+    be had (the interpreter shutting down). For work whose order is serial by definition but
+    which can run beside the step, on a core the step leaves idle in its serial parts (the
+    noise's normal draws: ``NoisePaths.ahead``)."""
+    global _spare
+    if _spare is None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _spare = ThreadPoolExecutor(1, thread_name_prefix="cellsheet-ahead")
+    try:
+        return _spare.submit(fn, *args)
+    except RuntimeError:
+        return None
 
 
 def exp_inplace(x):

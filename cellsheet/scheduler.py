@@ -402,6 +402,8 @@ class Simulation:
     def step(self) -> None:
         """Advance one time step through every phase (with ``run.tolerance``: one accepted
         adaptive step, ``_adaptive_step``)."""
+        if self.threads > 1:  # the step's normals, drawn beside its serial parts
+            self.noise.ahead(len(self.tissue))
         if self.tolerance is not None:
             self._adaptive_step()
             return

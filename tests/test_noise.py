@@ -179,3 +179,106 @@ def test_the_compiled_normals_are_numpys(bits, n):
     np.testing.assert_array_equal(a.random(5), b.random(5))  # the state after is the same
     legacy = np.random.RandomState(3)  # not a Generator: numpy draws
     assert standard_normals(legacy, n).shape == (n, 2)
+
+
+# -- the next draw begun on a spare thread (NoisePaths.ahead) --------------------------------
+@pytest.fixture
+def two_threads():
+    """``NoisePaths.ahead`` on: two threads, from any sheet size; restored after."""
+    from cellsheet import parallel
+
+    saved = parallel.threads(), parallel.MIN_CELLS
+    parallel.set_threads(2)
+    parallel.MIN_CELLS = 0
+    yield parallel
+    parallel.set_threads(saved[0])
+    parallel.MIN_CELLS = saved[1]
+
+
+def _paths(bits="PCG64", seed=7):
+    from cellsheet.noise import NoisePaths
+
+    rng = np.random.Generator(getattr(np.random, bits)(seed))
+    return NoisePaths(rng, remember=False), np.random.Generator(getattr(np.random, bits)(seed))
+
+
+@pytest.mark.parametrize("bits", ["PCG64", "Philox", "MT19937", "SFC64"])
+def test_a_draw_made_ahead_is_the_draw_it_replaces(two_threads, bits):
+    """Begun on a spare thread from a copy of the generator, the next draw gives the numbers
+    of ``rng.standard_normal((n, 2))`` and leaves the generator where that draw would have,
+    step after step."""
+    paths, same = _paths(bits)
+    n, h = 1500, 0.01
+    ids = np.arange(n)
+    np.testing.assert_array_equal(paths.wiener("w", ids, 0.0, h),  # the first step: inline
+                                  same.standard_normal((n, 2)) * np.sqrt(h))
+    for k in range(1, 4):
+        paths.ahead(n)
+        assert paths._ahead is not None  # a thread was started
+        np.testing.assert_array_equal(paths.wiener("w", ids, k * h, h),
+                                      same.standard_normal((n, 2)) * np.sqrt(h))
+        assert paths.drawn_ahead == k
+    np.testing.assert_array_equal(paths.rng.random(5), same.random(5))  # the state after
+
+
+def test_a_draw_ahead_is_not_taken_when_the_stream_moved_or_the_size_differs(two_threads):
+    """A draw from the generator in between (division, a rule), another row count or another
+    state put in (a checkpoint) make the next draw inline: the numbers of the stream as it is
+    then; the same state put back again makes the draw ahead valid again."""
+    paths, same = _paths()
+    ids = np.arange(1200)
+    paths.wiener("w", ids, 0.0, 1.0)
+    same.standard_normal((1200, 2))
+    paths.ahead(1200)
+    np.testing.assert_array_equal(paths.rng.random(3), same.random(3))  # the stream moves
+    np.testing.assert_array_equal(paths.wiener("w", ids, 1.0, 1.0),
+                                  same.standard_normal((1200, 2)))
+    paths.ahead(1200)
+    np.testing.assert_array_equal(paths.wiener("w", ids[:1100], 2.0, 1.0),  # fewer rows
+                                  same.standard_normal((1100, 2)))
+    state = paths.rng.bit_generator.state
+    paths.ahead(1100)
+    paths.rng.bit_generator.state = np.random.PCG64(99).state  # another state put in
+    other = np.random.Generator(np.random.PCG64(99))
+    np.testing.assert_array_equal(paths.wiener("w", ids[:1100], 3.0, 1.0),
+                                  other.standard_normal((1100, 2)))
+    assert paths.drawn_ahead == 0
+    paths.rng.bit_generator.state = state  # the state the next ahead starts from
+    paths.ahead(1100)
+    paths.rng.bit_generator.state = np.random.PCG64(5).state
+    paths.rng.bit_generator.state = state  # put back: the same stream again
+    np.testing.assert_array_equal(paths.wiener("w", ids[:1100], 4.0, 1.0),
+                                  same.standard_normal((1100, 2)))
+    assert paths.drawn_ahead == 1
+    np.testing.assert_array_equal(paths.rng.random(5), same.random(5))
+
+
+def test_no_draw_ahead_without_a_draw_before_on_one_thread_or_without_a_thread(two_threads,
+                                                                             monkeypatch):
+    """A step whose previous step drew nothing (a scene without noise), a run on one thread
+    and a machine with no thread to give (the interpreter shutting down) start nothing; the
+    draws are those of the stream all the same."""
+    paths, same = _paths()
+    ids = np.arange(1000)
+    paths.ahead(1000)
+    assert paths._ahead is None  # nothing drawn yet: no thread
+    paths.wiener("w", ids, 0.0, 1.0)
+    same.standard_normal((1000, 2))
+    paths.ahead(1000)
+    assert paths._ahead is not None
+    paths.ahead(1000)  # no draw since the last one: that one is dropped, nothing started
+    assert paths._ahead is None
+    np.testing.assert_array_equal(paths.wiener("w", ids, 1.0, 1.0),
+                                  same.standard_normal((1000, 2)))
+    two_threads.set_threads(1)
+    paths.ahead(1000)
+    assert paths._ahead is None
+    two_threads.set_threads(2)
+    paths.wiener("w", ids, 2.0, 1.0)
+    same.standard_normal((1000, 2))
+    monkeypatch.setattr(two_threads, "ahead", lambda fn, *args: None)
+    paths.ahead(1000)
+    assert paths._ahead is None
+    np.testing.assert_array_equal(paths.wiener("w", ids, 3.0, 1.0),
+                                  same.standard_normal((1000, 2)))
+

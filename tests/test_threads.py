@@ -112,6 +112,9 @@ def test_a_run_is_the_same_at_every_thread_count(monkeypatch):
             assert set(fused_calls) == ({"velocity_pass_parallel", "motility_pass_parallel"}
                                         if n > 1 else set())  # and the fused drifts' twins
             assert len(sim.tissue) > 10 * 12  # cells divided (the mesh changed its shape)
+            # the noise drawn ahead on a spare thread from the second step on, division
+            # drawing from the same stream between the steps (NoisePaths.ahead)
+            assert sim.noise.drawn_ahead == (11 if n > 1 else 0)
             hashes[n] = _state_hash(sim)
     finally:
         parallel.set_threads(before)
@@ -311,7 +314,8 @@ def test_exp_in_threads_when_no_thread_can_start():
 @pytest.mark.skipif(not hasattr(os, "fork"), reason="no fork here")
 def test_exp_in_threads_after_a_fork():
     """A forked child (a process pool's worker) has none of its parent's pool threads: its
-    exp in pieces makes its own pool instead of waiting forever on the parent's."""
+    exp in pieces and its spare thread (``parallel.ahead``) are its own instead of waiting
+    forever on the parent's."""
     x = -np.linspace(0.0, 50.0, 4 * parallel.CHUNK + 7)  # long enough to be cut in pieces
     want = np.exp(x)
     saved = parallel.threads()
@@ -320,12 +324,14 @@ def test_exp_in_threads_after_a_fork():
         # the parent's pool with all its threads (a long first piece keeps the first busy
         # while the second piece is handed out), then waiting idle, as between two steps
         parallel.exp_inplace(-np.linspace(0.0, 50.0, 2_000_000))
+        assert parallel.ahead(sum, [1, 2]).result() == 3  # and the spare thread (ahead)
         time.sleep(0.2)
         read, write = os.pipe()
         pid = os.fork()
         if pid == 0:  # the child: at most 20 s, then it is killed
             signal.alarm(20)
-            ok = np.array_equal(parallel.exp_inplace(x.copy()), want)
+            ok = (np.array_equal(parallel.exp_inplace(x.copy()), want)
+                  and parallel.ahead(sum, [3, 4]).result() == 7)
             os.write(write, b"1" if ok else b"0")
             os._exit(0)
         os.close(write)
