@@ -14,18 +14,46 @@ from numba import njit, prange
 
 from cellsheet import parallel
 from cellsheet.geometry.voronoi_kernels import run_starts_parallel
+from cellsheet.hypot import hypot_common
+
+HYPOT_BLOCK = 256  # edges read into plain arrays at a time (pair_exponents)
 
 
 @njit(cache=True, error_model="numpy")  # IEEE division, as numpy
 def pair_exponents(i, sep, a_cell, r, a, arg):
-    """The edges given: distance r, the repulsive scale a of the cell i, and -(r/a)²."""
-    for k in range(i.shape[0]):
-        rk = np.hypot(sep[k, 0], sep[k, 1])
-        ak = a_cell[i[k]]
-        q = rk / ak
-        r[k] = rk
-        a[k] = ak
-        arg[k] = -(q * q)
+    """The edges given: distance r, the repulsive scale a of the cell i, and -(r/a)². r is
+    ``np.hypot`` of the separation, to the last bit: glibc's kernel in a loop that vectorises
+    (``cellsheet.hypot``), and the C library's own call for the edges outside its range, if
+    any (none in a sheet: its separations are microns). The separations are read a block at a
+    time into two plain arrays: over the interleaved (E, 2) rows LLVM does not vectorise the
+    loop (98 ms for 6·10⁶ edges against 18 ms; the C library's hypot took 115 ms)."""
+    e = i.shape[0]
+    bx = np.empty(min(e, HYPOT_BLOCK))
+    by = np.empty(min(e, HYPOT_BLOCK))
+    rare = 0
+    for k0 in range(0, e, HYPOT_BLOCK):
+        m = min(HYPOT_BLOCK, e - k0)
+        for j in range(m):
+            bx[j] = sep[k0 + j, 0]
+            by[j] = sep[k0 + j, 1]
+        rb = r[k0:k0 + m]
+        for j in range(m):
+            h, common = hypot_common(bx[j], by[j])
+            rb[j] = h
+            rare += 0 if common else 1
+        ib, ab, gb = i[k0:k0 + m], a[k0:k0 + m], arg[k0:k0 + m]
+        for j in range(m):
+            ak = a_cell[ib[j]]
+            q = rb[j] / ak
+            ab[j] = ak
+            gb[j] = -(q * q)
+    if rare:
+        for k in range(e):
+            if not hypot_common(sep[k, 0], sep[k, 1])[1]:
+                rk = np.hypot(sep[k, 0], sep[k, 1])
+                q = rk / a[k]
+                r[k] = rk
+                arg[k] = -(q * q)
 
 
 @njit(cache=True, error_model="numpy")  # IEEE division, as numpy
