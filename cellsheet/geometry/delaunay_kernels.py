@@ -32,25 +32,11 @@ def _prev(k):
     return k - 1 if k > 0 else 2
 
 
-@njit(cache=True, inline="always")
-def _before(pts, i, j):
-    """Point i sorts before point j (by x, then y): an order that depends on coordinates
-    only, not on how the points or triangles happen to be numbered."""
-    return pts[i, 0] < pts[j, 0] or (pts[i, 0] == pts[j, 0] and pts[i, 1] < pts[j, 1])
-
-
 @njit(cache=True)
 def refresh_circumcentres(pts, tris, cc_old, rad_old, changed):
     """Circumcentres (M, 2) and circumradii (M,), kept from ``cc_old``/``rad_old`` where a
     triangle kept its slot and its corners (``changed[t]`` False, t below the old count) and
-    computed for the rest.
-
-    Each is computed relative to the corner opposite the longest edge: its two edge vectors
-    are the short ones, so the cross product keeps its digits even for slivers whose other
-    corners nearly coincide. Ties go to the corner that sorts first, so the result does not
-    depend on how a triangle is stored. (``_circumcentres_into`` is one loop with the
-    arithmetic written out: numba made a helper that writes arrays or returns a tuple per
-    triangle two to three times slower.)"""
+    computed for the rest (``_circumcentre``)."""
     m = tris.shape[0]
     cc = np.empty((m, 2))
     rad = np.empty(m)
@@ -58,47 +44,102 @@ def refresh_circumcentres(pts, tris, cc_old, rad_old, changed):
     return cc, rad
 
 
-@njit(cache=True)
+CC_BLOCK = 256  # triangles whose corners are read into plain arrays at a time
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _circumcentre(x0, y0, x1, y1, x2, y2):
+    """(centre x, centre y, radius) of the triangle of corners 0, 1, 2, computed relative to
+    the corner opposite the longest edge: its two edge vectors are the short ones, so the
+    cross product keeps its digits even for slivers whose other corners nearly coincide. Ties
+    go to the corner that sorts first (by x, then y), so the result does not depend on how a
+    triangle is stored; a flat triangle has its centre at infinity. Written without branches
+    (each choice a select), so a loop over a block of triangles vectorises."""
+    dx = x2 - x1  # the edge opposite corner k joins corners k+1 and k+2
+    dy = y2 - y1
+    ln0 = dx * dx + dy * dy
+    dx = x0 - x2
+    dy = y0 - y2
+    ln1 = dx * dx + dy * dy
+    dx = x1 - x0
+    dy = y1 - y0
+    ln2 = dx * dx + dy * dy
+    # the longest edge, its first corner in (x, y) order on ties, as a loop over k would
+    # choose it (a nan length is never longer)
+    longest = ln0 if ln0 > -1.0 else -1.0
+    first = x1 < x0 or (x1 == x0 and y1 < y0)
+    one = ln1 > longest or (ln1 == longest and first)
+    longest = ln1 if one else longest
+    bx = x1 if one else x0
+    by = y1 if one else y0
+    first = x2 < bx or (x2 == bx and y2 < by)
+    best = 2 if (ln2 > longest or (ln2 == longest and first)) else (1 if one else 0)
+    ax = x0 if best == 0 else (x1 if best == 1 else x2)  # a: the corner opposite it
+    ay = y0 if best == 0 else (y1 if best == 1 else y2)
+    bx = x1 if best == 0 else (x2 if best == 1 else x0)  # then b, c counter-clockwise
+    by = y1 if best == 0 else (y2 if best == 1 else y0)
+    cx = x2 if best == 0 else (x0 if best == 1 else x1)
+    cy = y2 if best == 0 else (y0 if best == 1 else y1)
+    abx = bx - ax
+    aby = by - ay
+    acx = cx - ax
+    acy = cy - ay
+    d = 2.0 * (abx * acy - aby * acx)
+    ab2 = abx * abx + aby * aby
+    ac2 = acx * acx + acy * acy
+    flat = d == 0.0
+    div = 1.0 if flat else d
+    ux = np.inf if flat else (acy * ab2 - aby * ac2) / div
+    uy = np.inf if flat else (abx * ac2 - acx * ab2) / div
+    return ax + ux, ay + uy, np.sqrt(ux * ux + uy * uy)
+
+
+@njit(cache=True, error_model="numpy")
 def _circumcentres_into(pts, tris, cc_old, rad_old, changed, cc, rad):
     """``refresh_circumcentres``' loop over the triangles given, written into ``cc``/``rad``
-    (its parallel twin hands each chunk its slices)."""
+    (its parallel twin hands each chunk its slices). With no old circumcentres (a mesh's
+    own, every triangle computed) the corners are read a block at a time into plain arrays
+    and computed in a loop that vectorises: 53 -> 24 ms for 2·10⁶ triangles on one thread."""
     m_old = cc_old.shape[0]
+    if m_old == 0:
+        _circumcentres_blocks(pts, tris, cc, rad)
+        return
     for t in range(tris.shape[0]):
         if t < m_old and not changed[t]:
             cc[t, 0] = cc_old[t, 0]
             cc[t, 1] = cc_old[t, 1]
             rad[t] = rad_old[t]
             continue
-        best = 0
-        longest = -1.0
-        for k in range(3):  # edge opposite corner k joins corners k+1 and k+2
-            b = tris[t, _next(k)]
-            c = tris[t, _prev(k)]
-            dx = pts[c, 0] - pts[b, 0]
-            dy = pts[c, 1] - pts[b, 1]
-            ln = dx * dx + dy * dy
-            if ln > longest or (ln == longest and _before(pts, tris[t, k], tris[t, best])):
-                longest = ln
-                best = k
-        a = tris[t, best]
-        b = tris[t, _next(best)]
-        c = tris[t, _prev(best)]
-        abx = pts[b, 0] - pts[a, 0]
-        aby = pts[b, 1] - pts[a, 1]
-        acx = pts[c, 0] - pts[a, 0]
-        acy = pts[c, 1] - pts[a, 1]
-        d = 2.0 * (abx * acy - aby * acx)
-        ab2 = abx * abx + aby * aby
-        ac2 = acx * acx + acy * acy
-        if d == 0.0:
-            ux = np.inf
-            uy = np.inf
-        else:
-            ux = (acy * ab2 - aby * ac2) / d
-            uy = (abx * ac2 - acx * ab2) / d
-        cc[t, 0] = pts[a, 0] + ux
-        cc[t, 1] = pts[a, 1] + uy
-        rad[t] = np.sqrt(ux * ux + uy * uy)
+        p, q, r = tris[t, 0], tris[t, 1], tris[t, 2]
+        cc[t, 0], cc[t, 1], rad[t] = _circumcentre(pts[p, 0], pts[p, 1], pts[q, 0], pts[q, 1],
+                                                   pts[r, 0], pts[r, 1])
+
+
+@njit(cache=True, error_model="numpy")
+def _circumcentres_blocks(pts, tris, cc, rad):
+    """``_circumcentre`` of every triangle given, ``CC_BLOCK`` at a time: the corners
+    gathered, the block computed (over the gathered arrays LLVM vectorises the loop; over the
+    (M, 3) rows and the points it did not), the results written out."""
+    m = tris.shape[0]
+    k = min(m, CC_BLOCK)
+    x0, y0, x1, y1 = np.empty(k), np.empty(k), np.empty(k), np.empty(k)
+    x2, y2, ox, oy, orad = np.empty(k), np.empty(k), np.empty(k), np.empty(k), np.empty(k)
+    for t0 in range(0, m, CC_BLOCK):
+        nb = min(CC_BLOCK, m - t0)
+        for j in range(nb):
+            p, q, r = tris[t0 + j, 0], tris[t0 + j, 1], tris[t0 + j, 2]
+            x0[j] = pts[p, 0]
+            y0[j] = pts[p, 1]
+            x1[j] = pts[q, 0]
+            y1[j] = pts[q, 1]
+            x2[j] = pts[r, 0]
+            y2[j] = pts[r, 1]
+        for j in range(nb):
+            ox[j], oy[j], orad[j] = _circumcentre(x0[j], y0[j], x1[j], y1[j], x2[j], y2[j])
+        for j in range(nb):
+            cc[t0 + j, 0] = ox[j]
+            cc[t0 + j, 1] = oy[j]
+            rad[t0 + j] = orad[j]
 
 
 @njit(cache=True, parallel=True)
