@@ -105,6 +105,14 @@ def match_points(a: np.ndarray, b: np.ndarray, height: float, tol: float = 1e-9)
     return perm
 
 
+def same_bits(got, want) -> bool:
+    """Equal to the last bit, the sign of a zero included (a nan's sign means nothing)."""
+    got, want = np.asarray(got), np.asarray(want)
+    real = ~np.isnan(want)
+    return (np.array_equal(got, want, equal_nan=True)
+            and np.array_equal(np.signbit(got[real]), np.signbit(want[real])))
+
+
 def fake_sim(rng=None, x_min=0.0, height=20.0, time=0.0, dt=0.01):
     """The attributes of Simulation that rules read, without running anything."""
     from cellsheet.noise import NoisePaths

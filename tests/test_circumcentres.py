@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from cellsheet.geometry import delaunay_kernels
 from cellsheet.geometry.delaunay_kernels import CC_BLOCK, refresh_circumcentres
 
-from conftest import PROPERTY
+from conftest import PROPERTY, same_bits
 
 
 def _before(p, q):
@@ -24,35 +24,29 @@ def _before(p, q):
 
 def reference(pts, tri):
     """The loop as it was: the longest edge by a loop over the corners, ties to the corner
-    that sorts first, a flat triangle's centre at infinity."""
+    that sorts first, a flat triangle's centre at infinity (in Python floats: inf - inf is
+    nan without a warning, as in the compiled loop)."""
+    pts = [(float(x), float(y)) for x, y in pts]
     best, longest = 0, -1.0
     for k in range(3):
         b, c = pts[tri[(k + 1) % 3]], pts[tri[(k + 2) % 3]]
-        dx, dy = float(c[0] - b[0]), float(c[1] - b[1])
+        dx, dy = c[0] - b[0], c[1] - b[1]
         ln = dx * dx + dy * dy
         if ln > longest or (ln == longest and _before(pts[tri[k]], pts[tri[best]])):
             longest, best = ln, k
     a, b, c = (pts[tri[best]], pts[tri[(best + 1) % 3]], pts[tri[(best + 2) % 3]])
-    abx, aby = float(b[0] - a[0]), float(b[1] - a[1])
-    acx, acy = float(c[0] - a[0]), float(c[1] - a[1])
+    abx, aby = b[0] - a[0], b[1] - a[1]
+    acx, acy = c[0] - a[0], c[1] - a[1]
     d = 2.0 * (abx * acy - aby * acx)
     ab2 = abx * abx + aby * aby
     ac2 = acx * acx + acy * acy
     if d == 0.0:
         ux = uy = math.inf
-    else:
-        with np.errstate(all="ignore"):  # nan and overflow as numpy gives them
+    else:  # d is finite and nonzero or nan; numpy's division gives nan for the nan
+        with np.errstate(all="ignore"):
             ux = float(np.float64(acy * ab2 - aby * ac2) / np.float64(d))
             uy = float(np.float64(abx * ac2 - acx * ab2) / np.float64(d))
-    with np.errstate(all="ignore"):
-        return (float(a[0]) + ux, float(a[1]) + uy, float(np.sqrt(np.float64(ux * ux + uy * uy))))
-
-
-def _same(got, want):
-    got, want = np.asarray(got), np.asarray(want)
-    real = ~np.isnan(want)
-    return (np.array_equal(got, want, equal_nan=True)
-            and np.array_equal(np.signbit(got[real]), np.signbit(want[real])))
+    return a[0] + ux, a[1] + uy, math.sqrt(ux * ux + uy * uy)  # sqrt of nan is nan
 
 
 # corners drawn from few values (ties of lengths and coordinates, repeated and collinear
@@ -72,14 +66,14 @@ def test_circumcentres_are_the_loops_they_replaced(points, triangles, seed):
     want = np.array([reference(pts, t) for t in tris]).reshape(-1, 3)
     none = (np.empty((0, 2)), np.empty(0), np.empty(0, dtype=np.bool_))
     cc, rad = refresh_circumcentres(pts, tris, *none)  # every triangle, in blocks
-    assert _same(cc, want[:, :2]) and _same(rad, want[:, 2])
+    assert same_bits(cc, want[:, :2]) and same_bits(rad, want[:, 2])
     # the refresh of some (the scalar loop): kept ones copied, the others computed
     rng = np.random.default_rng(seed)
     changed = rng.random(len(tris)) < 0.5
     old_cc, old_rad = rng.normal(size=(len(tris), 2)), rng.normal(size=len(tris))
     cc, rad = refresh_circumcentres(pts, tris, old_cc, old_rad, changed)
-    assert _same(cc, np.where(changed[:, None], want[:, :2], old_cc))
-    assert _same(rad, np.where(changed, want[:, 2], old_rad))
+    assert same_bits(cc, np.where(changed[:, None], want[:, :2], old_cc))
+    assert same_bits(rad, np.where(changed, want[:, 2], old_rad))
 
 
 @pytest.mark.parametrize("m", [1, CC_BLOCK - 1, CC_BLOCK, CC_BLOCK + 1, 5 * CC_BLOCK + 7])
@@ -92,7 +86,7 @@ def test_circumcentres_of_a_jittered_mesh_in_every_block_length(m):
     want = np.array([reference(pts, t) for t in tris])
     none = (np.empty((0, 2)), np.empty(0), np.empty(0, dtype=np.bool_))
     cc, rad = delaunay_kernels.refresh_circumcentres(pts, tris, *none)
-    assert _same(cc, want[:, :2]) and _same(rad, want[:, 2])
+    assert same_bits(cc, want[:, :2]) and same_bits(rad, want[:, 2])
 
 
 @PROPERTY
@@ -108,4 +102,4 @@ def test_ties_of_the_longest_edge_go_to_the_corner_that_sorts_first(a, b, h, fli
     want = np.array([reference(pts, t) for t in tris])
     none = (np.empty((0, 2)), np.empty(0), np.empty(0, dtype=np.bool_))
     cc, rad = refresh_circumcentres(pts, tris, *none)
-    assert _same(cc, want[:, :2]) and _same(rad, want[:, 2])
+    assert same_bits(cc, want[:, :2]) and same_bits(rad, want[:, 2])

@@ -18,7 +18,7 @@ from numba import njit
 from cellsheet.hypot import LARGE, RATIO, SMALL, hypot, hypot_common
 from cellsheet_rules.kernels import HYPOT_BLOCK, pair_exponents
 
-from conftest import PROPERTY
+from conftest import PROPERTY, same_bits
 
 _libc, _version = platform.libc_ver()
 GLIBC = _libc == "glibc" and tuple(int(p) for p in _version.split(".")[:2]) >= (2, 35)
@@ -57,13 +57,6 @@ def _hard_cases(rng, n):
             np.concatenate([y, b.ravel(), edge_y, rng.uniform(SMALL, 4 * SMALL, 50)]))
 
 
-def _same(got, want):
-    """Equal to the last bit, the sign of a zero included (a nan's sign means nothing)."""
-    real = ~np.isnan(want)
-    return (np.array_equal(got, want, equal_nan=True)
-            and np.array_equal(np.signbit(got[real]), np.signbit(want[real])))
-
-
 @glibc_only
 def test_hypot_is_the_c_librarys_over_every_exponent_ratio_and_special_value():
     rng = np.random.default_rng(20261225)
@@ -71,7 +64,7 @@ def test_hypot_is_the_c_librarys_over_every_exponent_ratio_and_special_value():
     with np.errstate(over="ignore"):
         want = np.hypot(x, y)
     got, rare = _all(x, y)
-    assert _same(got, want), np.flatnonzero(got != want)[:10]
+    assert same_bits(got, want), np.flatnonzero(got != want)[:10]
     assert 0 < rare < len(x)  # both ways were taken
 
 
@@ -82,11 +75,11 @@ def test_the_common_kernel_alone_is_the_c_librarys_on_a_sheets_separations():
     rng = np.random.default_rng(7)
     x, y = rng.normal(0.0, 3.0, (2, 300_000))
     x[::3] *= 1e-6  # nearly along an axis
-    got = np.array([hypot_common(a, b)[0] for a, b in zip(x[:20_000], y[:20_000])])
-    flags = np.array([hypot_common(a, b)[1] for a, b in zip(x[:20_000], y[:20_000])])
-    assert flags.all()
-    assert _same(got, np.hypot(x[:20_000], y[:20_000]))
-    assert _same(_all(x, y)[0], np.hypot(x, y)) and _all(x, y)[1] == 0
+    got, flags = zip(*(hypot_common(a, b) for a, b in zip(x[:20_000], y[:20_000])))
+    assert all(flags)
+    assert same_bits(got, np.hypot(x[:20_000], y[:20_000]))
+    every, rare = _all(x, y)
+    assert same_bits(every, np.hypot(x, y)) and rare == 0
 
 
 @PROPERTY
@@ -123,6 +116,6 @@ def test_pair_exponents_read_in_blocks_are_numpys(e):
     r, a, arg = np.empty(e), np.empty(e), np.empty(e)
     pair_exponents(i, sep, a_cell, r, a, arg)
     want_r = np.hypot(sep[:, 0], sep[:, 1])
-    assert _same(r, want_r)
-    assert _same(a, a_cell[i])
-    assert _same(arg, -((want_r / a_cell[i]) ** 2))
+    assert same_bits(r, want_r)
+    assert same_bits(a, a_cell[i])
+    assert same_bits(arg, -((want_r / a_cell[i]) ** 2))
