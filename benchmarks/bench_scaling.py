@@ -22,6 +22,13 @@ scene (output off). Each (implementation, size) runs in its own subprocess, whic
 ``NUMBA_NUM_THREADS`` in the subprocess); a cellsheet without the ``run.threads`` key runs
 only ``--threads 1`` and says so.
 
+The cellsheet sizes run interleaved (as ``bench_threads.py`` runs its thread counts): each
+size's subprocess is started, builds its sheet and warms up, one after the other (so the
+build and warm-up figures are those of a process alone); then block 1 of every size runs, one
+subprocess stepping at a time, then block 2, and so on, so that a change of the machine's
+load hits every size alike. ``--sequential`` runs each size's blocks in one go instead, one
+size after the other (the baseline always runs so).
+
 Blocks are shorter at large N (about the same number of cell-steps per block); the baseline
 at the largest sizes runs one step per block, which the table says. ``--full`` also runs the
 whole reference scene (10⁴ steps, 1520 cells growing) in a subprocess and reports its wall
@@ -70,8 +77,10 @@ def _scene(rows: int, threads: int = 1):
 
 
 def worker(impl: str, rows: int, steps: int, blocks: int, warmup: int,
-           threads: int = 1) -> dict:
-    """Runs in the subprocess: time ``blocks`` blocks of ``steps`` steps."""
+           threads: int = 1, serve: bool = False) -> dict:
+    """Runs in the subprocess: time ``blocks`` blocks of ``steps`` steps. With ``serve``, it
+    prints ``{"ready": true}`` after the warm-up and then runs one block per line read from
+    stdin, answering each with a JSON line, until stdin closes (``interleaved``)."""
     import resource
 
     import numpy as np
@@ -106,13 +115,18 @@ def worker(impl: str, rows: int, steps: int, blocks: int, warmup: int,
     run(warmup)
     warm = time.perf_counter() - t0
     per_step, cpu_step, sizes = [], [], []
-    for _ in range(blocks):
+    if serve:
+        print(json.dumps({"ready": True}), flush=True)
+    for _ in (sys.stdin if serve else range(blocks)):
         a = cells()
         t, c = time.perf_counter(), time.process_time()
         run(steps)
         per_step.append((time.perf_counter() - t) / steps)
         cpu_step.append((time.process_time() - c) / steps)
         sizes.append(0.5 * (a + cells()))
+        if serve:
+            print(json.dumps({"wall": per_step[-1], "n": sizes[-1]}), flush=True)
+    blocks = len(per_step)
     med = statistics.median(per_step)
     cpu = statistics.median(cpu_step)
     n = float(np.mean(sizes))
@@ -148,7 +162,8 @@ def _sub(args: list[str], env: dict | None = None) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def measure(impl: str, factor: int, blocks: int, threads: int = 1) -> dict:
+def _plan(impl: str, factor: int, blocks: int, threads: int = 1) -> tuple[list[str], dict]:
+    """The worker's arguments and environment for one (implementation, size, threads)."""
     n = BASE_ROWS * factor * COLUMNS
     steps = max(1, round(CELL_STEPS_PER_BLOCK[impl] / n))
     warmup = 20 if impl == "cellsheet" else 1
@@ -158,10 +173,59 @@ def measure(impl: str, factor: int, blocks: int, threads: int = 1) -> dict:
         warmup, blocks = 3, min(blocks, 3)
     if impl == "baseline" and factor >= 16:
         blocks = min(blocks, 3 if factor == 16 else 2)
-    env = {"NUMBA_NUM_THREADS": str(threads)} if impl == "cellsheet" else None
-    return _sub(["--worker", impl, "--rows", str(BASE_ROWS * factor), "--steps", str(steps),
-                 "--blocks", str(blocks), "--warmup", str(warmup), "--threads", str(threads)],
-                env)
+    env = {"NUMBA_NUM_THREADS": str(threads)} if impl == "cellsheet" else {}
+    return (["--worker", impl, "--rows", str(BASE_ROWS * factor), "--steps", str(steps),
+             "--blocks", str(blocks), "--warmup", str(warmup), "--threads", str(threads)], env)
+
+
+def measure(impl: str, factor: int, blocks: int, threads: int = 1) -> dict:
+    """One size alone: its subprocess runs all its blocks in one go."""
+    return _sub(*_plan(impl, factor, blocks, threads))
+
+
+def interleaved(plans: list[tuple[str, int, int]], blocks: int) -> list[dict]:
+    """Every (impl, factor, threads) of ``plans`` in its own subprocess, started and warmed
+    up one after the other, then their blocks interleaved: block 1 of each, one subprocess
+    stepping at a time, then block 2, ... Returns each subprocess's summary (``worker``), in
+    the order of ``plans``, each with ``rounds``: its µs per cell-step in each round."""
+    procs, wanted = [], []
+    rounds = [[] for _ in plans]
+    try:
+        for impl, f, t in plans:
+            args, env = _plan(impl, f, blocks, t)
+            k = int(args[args.index("--blocks") + 1])  # the size's own block count
+            p = subprocess.Popen([sys.executable, __file__, *args, "--serve"],
+                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                                 env={**os.environ, "PYTHONWARNINGS": "ignore", **env})
+            procs.append(p)
+            wanted.append(k)
+            _reply(p)  # ready: built and warmed up before the next one starts
+        for b in range(max(wanted)):
+            for p, k, (impl, f, t), mine in zip(procs, wanted, plans, rounds):
+                if b < k:
+                    p.stdin.write("1\n")
+                    p.stdin.flush()
+                    r = _reply(p)
+                    mine.append(r["wall"] / r["n"] * 1e6)
+                    print(f"  block {b + 1}/{k} {impl} f = {f} threads {t}: "
+                          f"{r['wall']:.4f} s/step", file=sys.stderr, flush=True)
+        out = []
+        for p, mine in zip(procs, rounds):
+            p.stdin.close()
+            out.append({**_reply(p), "rounds": mine})
+            p.wait()
+        return out
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+
+
+def _reply(p: subprocess.Popen) -> dict:
+    line = p.stdout.readline()
+    if not line:
+        raise RuntimeError(f"worker {p.args[2:]} exited with {p.wait()}")
+    return json.loads(line)
 
 
 def plot(rows: list[dict], path: Path) -> None:
@@ -203,7 +267,10 @@ def main() -> None:
                     help="thread counts of cellsheet (run.threads), comma-separated")
     ap.add_argument("--csv", type=Path)
     ap.add_argument("--plot", type=Path)
+    ap.add_argument("--sequential", action="store_true",
+                    help="run each size's blocks in one go, one size after the other")
     ap.add_argument("--worker", help=argparse.SUPPRESS)
+    ap.add_argument("--serve", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--rows", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--steps", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--warmup", type=int, help=argparse.SUPPRESS)
@@ -213,7 +280,7 @@ def main() -> None:
         return
     if args.worker:
         print(json.dumps(worker(args.worker, args.rows, args.steps, args.blocks, args.warmup,
-                                int(args.threads))))
+                                int(args.threads), args.serve)))
         return
 
     factors = [int(f) for f in args.sizes.split(",")]
@@ -223,18 +290,22 @@ def main() -> None:
         sys.exit("--threads: this cellsheet has no run.threads key (it steps on one thread); "
                  "give --threads 1")
     impls = ["cellsheet"] + ([] if args.no_baseline else ["baseline"])
+    plans = [(impl, f, t) for f in factors for impl in impls
+             if not (impl == "baseline" and f > BIG)
+             for t in (thread_counts if impl == "cellsheet" else [1])]
+    together = [] if args.sequential else [p for p in plans if p[0] == "cellsheet"]
+    measured = dict(zip(together, interleaved(together, args.blocks))) if together else {}
     rows = []
-    for f in factors:
-        for impl in impls:
-            if impl == "baseline" and f > BIG:
-                continue
-            for t in (thread_counts if impl == "cellsheet" else [1]):
-                r = measure(impl, f, args.blocks, t)
-                rows.append(r)
-                print(f"  measured {impl:<9} N = {r['n']:>8.0f} threads {t}: "
-                      f"{r['s_per_step']:.4f} s/step", file=sys.stderr, flush=True)
+    for impl, f, t in plans:
+        r = measured.get((impl, f, t))
+        if r is None:
+            r = measure(impl, f, args.blocks, t)
+        rows.append(r)
+        print(f"  measured {impl:<9} N = {r['n']:>8.0f} threads {t}: "
+              f"{r['s_per_step']:.4f} s/step", file=sys.stderr, flush=True)
 
-    print(f"cost per step (median of blocks; machine: {os.cpu_count()} cores, shared; load "
+    how = "sequential" if args.sequential else "cellsheet's sizes interleaved"
+    print(f"cost per step (median of blocks, {how}; machine: {os.cpu_count()} cores, shared; load "
           f"average {os.getloadavg()[0]:.1f} at the end). Wall seconds, and the process's own "
           f"CPU seconds, which a busy machine inflates less")
     print(f"{'N':>8} {'impl':<10} {'thr':>3} {'s/step':>9} {'µs/cell-step':>13} "
@@ -275,6 +346,13 @@ def main() -> None:
         spread = max(us) / min(us)
         print(f"  flat within 1.5x from {cs[0]['n']:.0f} to {cs[-1]['n']:.0f} cells: "
               f"max/min = {spread:.2f}  {'met' if spread <= 1.5 else 'NOT met'}")
+        if all("rounds" in r for r in cs):  # interleaved: the spread within each round
+            common = min(len(r["rounds"]) for r in cs)
+            per_round = [max(r["rounds"][b] for r in cs) / min(r["rounds"][b] for r in cs)
+                         for b in range(common)]
+            print(f"    the same within each of the {common} rounds all sizes ran: "
+                  + ", ".join(f"{x:.2f}" for x in per_round)
+                  + f"; median {statistics.median(per_round):.2f}")
     for r in cs:
         bound = 4096 if r["n"] > 900_000 else 1024 if r["n"] > 90_000 else None
         if bound:
