@@ -19,6 +19,14 @@ step calls from Python (each wrapped in a timer after the warm-up) and prints ea
 share of the step, marked by whether it has a parallel twin: the serial rest bounds the
 speed-up (Amdahl: 1 / (s + (1 - s) / k) on k threads for a serial share s).
 
+Unless ``--no-probe``, each round also times three probe loops at every thread count, in
+one more subprocess, right after the round's blocks: what the machine lets threads gain in
+that same minute. ``exp``: ``math.exp`` of 2.5·10⁶ values, one pass (the pair force's
+gaussian, compute-bound); ``triad``: ``a = b + s c`` over three arrays of 80 MiB (memory
+bandwidth); ``chain``: a dependent multiply-add chain per thread (latency, no memory). A step
+that gains less than the probes on 2 threads has serial parts to find; one that gains as
+much as ``exp`` and ``triad`` allow is at what the machine gives.
+
 The machine may be shared: compare ratios within one run.
 """
 
@@ -110,11 +118,67 @@ def kernel_worker(rows: int, steps: int, warmup: int, island: float) -> dict:
             "kernels": {k: v / steps for k, v in spent.items()}, "twins": sorted(twins)}
 
 
+def probe_worker(counts: list[int]) -> None:
+    """The probe loops (module doc), compiled, then one round per line read from stdin: each
+    loop at each thread count, the median of 3 calls, as a JSON line of seconds."""
+    import math
+
+    import numba
+    import numpy as np
+
+    @numba.njit(parallel=True, cache=False)
+    def exp_pass(x, out):
+        for c in numba.prange((x.shape[0] + 1023) // 1024):
+            for i in range(c * 1024, min(x.shape[0], (c + 1) * 1024)):
+                out[i] = math.exp(x[i])
+
+    @numba.njit(parallel=True, cache=False)
+    def triad(a, b, c, s):
+        for i in numba.prange(a.size):
+            a[i] = b[i] + s * c[i]
+
+    @numba.njit(parallel=True, cache=False)
+    def chain(y, iters):
+        for r in numba.prange(y.shape[0]):
+            v = y[r]
+            for _ in range(iters):
+                v = v * 0.999999 + 1e-7
+            y[r] = v
+
+    x = -3.0 * np.random.default_rng(0).random(2_500_000)
+    ex = np.empty_like(x)
+    n = 80 * 2**20 // 8
+    a, b, c = np.zeros(n), np.ones(n), np.full(n, 2.0)
+    y = np.ones(max(counts))
+    loops = {"exp": lambda: exp_pass(x, ex), "triad": lambda: triad(a, b, c, 3.0),
+             "chain": lambda: chain(y, 20_000_000)}
+    for k in counts:  # compile and fault the pages in at every count
+        numba.set_num_threads(k)
+        for fn in loops.values():
+            fn()
+    print(json.dumps({"ready": True}), flush=True)
+    for _ in sys.stdin:
+        out = {}
+        for name, fn in loops.items():
+            for k in counts:
+                numba.set_num_threads(k)
+                t = []
+                for _ in range(3):
+                    t0 = time.perf_counter()
+                    fn()
+                    t.append(time.perf_counter() - t0)
+                out[f"{name} {k}"] = statistics.median(t)
+        print(json.dumps(out), flush=True)
+
+
 class Worker:
-    def __init__(self, rows: int, threads: int, warmup: int, island: float):
+    def __init__(self, rows: int, threads: int, warmup: int, island: float,
+                 probe: list[int] | None = None):
+        what = (["--probe-worker", ",".join(map(str, probe))] if probe else
+                ["--worker", str(threads), "--rows", str(rows), "--warmup", str(warmup),
+                 "--island", str(island)])
         self.proc = subprocess.Popen(
-            [sys.executable, __file__, "--worker", str(threads), "--rows", str(rows),
-             "--warmup", str(warmup), "--island", str(island)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+            [sys.executable, __file__, *what], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
             text=True, env={**os.environ, "PYTHONWARNINGS": "ignore"})
 
     def read(self) -> dict:
@@ -145,11 +209,17 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=3, help="steps per block")
     ap.add_argument("--warmup", type=int, default=3)
     ap.add_argument("--no-kernels", action="store_true", help="skip the kernel breakdown")
+    ap.add_argument("--no-probe", action="store_true",
+                    help="skip the probe loops (exp, triad, chain) of each round")
     ap.add_argument("--worker", type=int, help=argparse.SUPPRESS)
+    ap.add_argument("--probe-worker", help=argparse.SUPPRESS)
     ap.add_argument("--kernel-worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker is not None:
         worker(args.rows, args.worker, args.warmup, args.island)
+        return
+    if args.probe_worker:
+        probe_worker([int(k) for k in args.probe_worker.split(",")])
         return
     if args.kernel_worker:
         print(json.dumps(kernel_worker(args.rows, args.steps, args.warmup, args.island)))
@@ -162,13 +232,18 @@ def main() -> None:
               else list(range(1, top + 1)))
     workers = {k: Worker(args.rows, k, args.warmup, args.island) for k in counts}
     ready = {k: w.read() for k, w in workers.items()}
-    rounds = []
+    probe = None if args.no_probe or len(counts) < 2 else Worker(0, 0, 0, 0.0, probe=counts)
+    if probe is not None:
+        probe.read()
+    rounds, probes = [], []
     for b in range(args.blocks):
         rounds.append({k: workers[k].block(args.steps) for k in counts})
         print(f"  block {b + 1}/{args.blocks}: " + ", ".join(
             f"{k} thr {r['wall']:.3f} s/step" for k, r in rounds[-1].items()),
             file=sys.stderr, flush=True)
-    for w in workers.values():
+        if probe is not None:
+            probes.append(probe.block(1))
+    for w in [*workers.values(), *([probe] if probe is not None else [])]:
         w.close()
 
     n = statistics.mean(r[counts[0]]["n"] for r in rounds)
@@ -187,6 +262,19 @@ def main() -> None:
         paired = statistics.median(r[counts[0]]["wall"] / r[k]["wall"] for r in rounds)
         print(f"{ready[k]['threads']:>7} {wall:>8.4f} {cpu:>10.4f} {wall / n * 1e6:>12.2f} "
               f"{base / wall:>7.2f}x {paired:>8.2f}x")
+
+    if probes:
+        print(f"\nspeed-up against {counts[0]} thread{'s' if counts[0] > 1 else ''} in each "
+              f"round: the step, and the probe loops run right after it (median over rounds; "
+              f"each round's in brackets)")
+        for k in counts[1:]:
+            step = [r[counts[0]]["wall"] / r[k]["wall"] for r in rounds]
+            cols = [("step", step)] + [
+                (name, [p[f"{name} {counts[0]}"] / p[f"{name} {k}"] for p in probes])
+                for name in ("exp", "triad", "chain")]
+            print(f"{k:>3} threads: " + "; ".join(
+                f"{name} {statistics.median(v):.2f}x ({' '.join(f'{x:.2f}' for x in v)})"
+                for name, v in cols))
 
     if args.no_kernels:
         return
