@@ -390,6 +390,23 @@ def test_wrap_maps_into_the_strip(H, ys):
     assert np.all(np.abs(k - np.round(k)) * H <= 1e-9 * np.maximum(1.0, np.abs(ys_extra)))
 
 
+@PROPERTY
+@given(st.floats(1.0, 100.0),
+       st.lists(st.one_of(st.floats(allow_nan=True, allow_infinity=True),
+                          st.floats(-1.0, 101.0),
+                          st.sampled_from([0.0, -0.0, -5e-324, 5e-324, 100.0, 1.0])),
+                min_size=1, max_size=30))
+def test_wrap_is_numpys_remainder_to_the_bit(H, ys):
+    """The compiled wrap of the strip gives numpy's ``np.mod`` (then exactly H to 0) bit for
+    bit, for y inside the strip (left as it is), on its edges, outside it and non-finite."""
+    y = np.array(ys + [H, np.nextafter(H, 0), np.nextafter(0.0, 1.0), -H], dtype=float)
+    pos = np.column_stack([np.zeros_like(y), y])
+    Boundary(height=H).wrap(pos)
+    want = np.mod(y, H)
+    want[want >= H] = 0.0
+    assert pos[:, 1].tobytes() == want.tobytes()
+
+
 def easy_division_sim(seed):
     return make_sim(DYNAMICS + NOISE + DIVISION, columns=6, rows=6, seed=seed, dt=0.005, params={
         "division_timer": {"initial_max": 0.0, "mean_cycle": 0.1},

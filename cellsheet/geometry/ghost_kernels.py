@@ -182,9 +182,14 @@ def _mod(a, b):
 @njit(cache=True)
 def wrap_y(positions, height):
     """y into [0, height) in place: numpy's remainder (``_mod``), and exactly ``height``
-    (from a tiny negative y) to 0."""
+    (from a tiny negative y) to 0. A y already in (0, height) is its own remainder (fmod of
+    a smaller magnitude is exact), so it is left as it is: nearly every cell of a step, and
+    fmod costs 7 ns a call here (the whole loop 12.7 -> 2.0 µs at 1 520 cells)."""
     for i in range(positions.shape[0]):
-        y = _mod(positions[i, 1], height)
+        y0 = positions[i, 1]
+        if 0.0 < y0 < height:
+            continue
+        y = _mod(y0, height)
         positions[i, 1] = 0.0 if y >= height else y
 
 
