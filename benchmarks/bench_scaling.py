@@ -26,8 +26,10 @@ The cellsheet sizes run interleaved (as ``bench_threads.py`` runs its thread cou
 size's subprocess is started, builds its sheet and warms up, one after the other (so the
 build and warm-up figures are those of a process alone); then block 1 of every size runs, one
 subprocess stepping at a time, then block 2, and so on, so that a change of the machine's
-load hits every size alike. ``--sequential`` runs each size's blocks in one go instead, one
-size after the other (the baseline always runs so).
+load hits every size alike. Every size's process is alive at once, so the machine holds
+their memory together (with f = 640 about 1.6 GiB for that size, twice that with
+``--threads 1,2``); each process's peak is still its own. ``--sequential`` runs each size's
+blocks in one go instead, one size after the other (the baseline always runs so).
 
 Blocks are shorter at large N (about the same number of cell-steps per block); the baseline
 at the largest sizes runs one step per block, which the table says. ``--full`` also runs the
@@ -203,8 +205,12 @@ def interleaved(plans: list[tuple[str, int, int]], blocks: int) -> list[dict]:
         for b in range(max(wanted)):
             for p, k, (impl, f, t), mine in zip(procs, wanted, plans, rounds):
                 if b < k:
-                    p.stdin.write("1\n")
-                    p.stdin.flush()
+                    try:
+                        p.stdin.write("1\n")
+                        p.stdin.flush()
+                    except BrokenPipeError:  # it died between blocks: say how
+                        raise RuntimeError(f"worker {p.args[2:]} exited with {p.wait()}") \
+                            from None
                     r = _reply(p)
                     mine.append(r["wall"] / r["n"] * 1e6)
                     print(f"  block {b + 1}/{k} {impl} f = {f} threads {t}: "
@@ -378,12 +384,14 @@ def main() -> None:
                      "steps": full["steps"], "wall_s": full["wall_s"],
                      "peak_rss_mib": full["peak_rss_mib"]})
     if args.csv:
-        keys = sorted({k for r in rows for k in r})
+        table = [{**r, "rounds": json.dumps(r["rounds"])} if "rounds" in r else r
+                 for r in rows]  # a list in one CSV field, as JSON
+        keys = sorted({k for r in table for k in r})
         args.csv.parent.mkdir(parents=True, exist_ok=True)
         with open(args.csv, "w", newline="") as fh:
             w = csv.DictWriter(fh, fieldnames=keys)
             w.writeheader()
-            w.writerows(rows)
+            w.writerows(table)
         print(f"\ncsv: {args.csv}")
     if args.plot:
         plot([r for r in rows if "us_per_cell_step" in r], args.plot)

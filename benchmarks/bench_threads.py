@@ -23,9 +23,12 @@ Unless ``--no-probe``, each round also times three probe loops at every thread c
 one more subprocess, right after the round's blocks: what the machine lets threads gain in
 that same minute. ``exp``: ``math.exp`` of 2.5·10⁶ values, one pass (the pair force's
 gaussian, compute-bound); ``triad``: ``a = b + s c`` over three arrays of 80 MiB (memory
-bandwidth); ``chain``: a dependent multiply-add chain per thread (latency, no memory). A step
-that gains less than the probes on 2 threads has serial parts to find; one that gains as
-much as ``exp`` and ``triad`` allow is at what the machine gives.
+bandwidth); ``chain``: dependent multiply-add chains, the same number on each thread
+(latency, no memory). The thread counts alternate call by call (three calls each, the
+median), and the round also prints the CPU time the hypervisor took (the steal column of
+``/proc/stat``) while the probes ran. A step that gains less than the probes on 2 threads
+has serial parts to find; one that gains as much as ``exp`` and ``triad`` allow is at what
+the machine gives.
 
 The machine may be shared: compare ratios within one run.
 """
@@ -149,9 +152,10 @@ def probe_worker(counts: list[int]) -> None:
     ex = np.empty_like(x)
     n = 80 * 2**20 // 8
     a, b, c = np.zeros(n), np.ones(n), np.full(n, 2.0)
-    y = np.ones(max(counts))
+    # as many chains as every count divides (each thread gets the same number of chains)
+    y = np.ones(math.lcm(*counts))
     loops = {"exp": lambda: exp_pass(x, ex), "triad": lambda: triad(a, b, c, 3.0),
-             "chain": lambda: chain(y, 20_000_000)}
+             "chain": lambda: chain(y, 40_000_000 // len(y))}
     for k in counts:  # compile and fault the pages in at every count
         numba.set_num_threads(k)
         for fn in loops.values():
@@ -159,16 +163,31 @@ def probe_worker(counts: list[int]) -> None:
     print(json.dumps({"ready": True}), flush=True)
     for _ in sys.stdin:
         out = {}
+        steal = _steal()
         for name, fn in loops.items():
-            for k in counts:
-                numba.set_num_threads(k)
-                t = []
-                for _ in range(3):
+            t = {k: [] for k in counts}
+            for _ in range(3):  # the counts alternate, so a change of load hits them alike
+                for k in counts:
+                    numba.set_num_threads(k)
                     t0 = time.perf_counter()
                     fn()
-                    t.append(time.perf_counter() - t0)
-                out[f"{name} {k}"] = statistics.median(t)
+                    t[k].append(time.perf_counter() - t0)
+            for k in counts:
+                out[f"{name} {k}"] = statistics.median(t[k])
+        if steal is not None:
+            out["steal"] = _steal() - steal
         print(json.dumps(out), flush=True)
+
+
+def _steal() -> float | None:
+    """Seconds of CPU time the hypervisor has taken from this machine's CPUs (the steal
+    column of /proc/stat), or None where there is no such file."""
+    try:
+        with open("/proc/stat") as fh:
+            fields = fh.readline().split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
 
 
 class Worker:
@@ -275,6 +294,9 @@ def main() -> None:
             print(f"{k:>3} threads: " + "; ".join(
                 f"{name} {statistics.median(v):.2f}x ({' '.join(f'{x:.2f}' for x in v)})"
                 for name, v in cols))
+        if all("steal" in p for p in probes):
+            print("  CPU time taken by the hypervisor while the probes ran, per round: "
+                  + " ".join(f"{p['steal']:.2f}" for p in probes) + " s")
 
     if args.no_kernels:
         return

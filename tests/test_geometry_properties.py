@@ -399,10 +399,13 @@ def test_wrap_maps_into_the_strip(H, ys):
 def test_wrap_is_numpys_remainder_to_the_bit(H, ys):
     """The compiled wrap of the strip gives numpy's ``np.mod`` (then exactly H to 0) bit for
     bit, for y inside the strip (left as it is), on its edges, outside it and non-finite."""
-    y = np.array(ys + [H, np.nextafter(H, 0), np.nextafter(0.0, 1.0), -H], dtype=float)
+    special = [H, np.nextafter(H, 0), np.nextafter(0.0, 1.0), -H, 0.0, -0.0, -5e-324, np.inf,
+               -np.inf, np.nan, 1e300, -1e300]  # every example, whatever hypothesis draws
+    y = np.array(ys + special, dtype=float)
     pos = np.column_stack([np.zeros_like(y), y])
     Boundary(height=H).wrap(pos)
-    want = np.mod(y, H)
+    with np.errstate(invalid="ignore"):  # np.mod of ±inf is NaN, with a warning
+        want = np.mod(y, H)
     want[want >= H] = 0.0
     assert pos[:, 1].tobytes() == want.tobytes()
 
