@@ -62,13 +62,10 @@ def _best(fn, repeat: int, threads: int = 1) -> tuple[float, float]:
     return wall, cpu
 
 
-def machine_worker(threads: int, mib: int, repeat: int) -> dict:
-    """Runs in a subprocess whose thread counts are set: bandwidth and flops."""
+def compiled_loops(par: bool) -> dict:
+    """The stream, gather and multiply-add loops, compiled (``prange`` in parallel when
+    ``par``; bench_threads.py's probes use the triad and the chain)."""
     import numba
-    import numpy as np
-
-    numba.set_num_threads(threads)
-    par = threads > 1
 
     @numba.njit(parallel=par, cache=False)
     def copy(a, b):
@@ -112,6 +109,20 @@ def machine_worker(threads: int, mib: int, repeat: int) -> dict:
             for _ in range(iters):
                 v = v * 0.999999 + 1e-7
             y[r, 0] = v
+
+    return {"copy": copy, "scale": scale, "add": add, "triad": triad, "gather": gather,
+            "fma_array": fma_array, "fma_chain": fma_chain}
+
+
+def machine_worker(threads: int, mib: int, repeat: int) -> dict:
+    """Runs in a subprocess whose thread counts are set: bandwidth and flops."""
+    import numba
+    import numpy as np
+
+    numba.set_num_threads(threads)
+    loops = compiled_loops(threads > 1)
+    copy, scale, add, triad = loops["copy"], loops["scale"], loops["add"], loops["triad"]
+    gather, fma_array, fma_chain = loops["gather"], loops["fma_array"], loops["fma_chain"]
 
     n = mib * 2**20 // 8
     a, b, c = np.zeros(n), np.ones(n), np.full(n, 2.0)

@@ -52,6 +52,8 @@ import sys
 import time
 from pathlib import Path
 
+from block_worker import BlockWorker
+
 HERE = Path(__file__).resolve().parent
 SCENE = HERE.parent / "examples" / "hexanematic.toml"
 BASE_ROWS, COLUMNS = 40, 38
@@ -195,43 +197,20 @@ def interleaved(plans: list[tuple[str, int, int]], blocks: int) -> list[dict]:
     try:
         for impl, f, t in plans:
             args, env = _plan(impl, f, blocks, t)
-            k = int(args[args.index("--blocks") + 1])  # the size's own block count
-            p = subprocess.Popen([sys.executable, __file__, *args, "--serve"],
-                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
-                                 env={**os.environ, "PYTHONWARNINGS": "ignore", **env})
-            procs.append(p)
-            wanted.append(k)
-            _reply(p)  # ready: built and warmed up before the next one starts
+            wanted.append(int(args[args.index("--blocks") + 1]))  # the size's own count
+            procs.append(BlockWorker(__file__, [*args, "--serve"], env))
+            procs[-1].read()  # ready: built and warmed up before the next one starts
         for b in range(max(wanted)):
             for p, k, (impl, f, t), mine in zip(procs, wanted, plans, rounds):
                 if b < k:
-                    try:
-                        p.stdin.write("1\n")
-                        p.stdin.flush()
-                    except BrokenPipeError:  # it died between blocks: say how
-                        raise RuntimeError(f"worker {p.args[2:]} exited with {p.wait()}") \
-                            from None
-                    r = _reply(p)
+                    r = p.block()
                     mine.append(r["wall"] / r["n"] * 1e6)
                     print(f"  block {b + 1}/{k} {impl} f = {f} threads {t}: "
                           f"{r['wall']:.4f} s/step", file=sys.stderr, flush=True)
-        out = []
-        for p, mine in zip(procs, rounds):
-            p.stdin.close()
-            out.append({**_reply(p), "rounds": mine})
-            p.wait()
-        return out
+        return [{**p.close(), "rounds": mine} for p, mine in zip(procs, rounds)]
     finally:
         for p in procs:
-            if p.poll() is None:
-                p.kill()
-
-
-def _reply(p: subprocess.Popen) -> dict:
-    line = p.stdout.readline()
-    if not line:
-        raise RuntimeError(f"worker {p.args[2:]} exited with {p.wait()}")
-    return json.loads(line)
+            p.kill()
 
 
 def plot(rows: list[dict], path: Path) -> None:

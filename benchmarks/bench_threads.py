@@ -45,6 +45,9 @@ import sys
 import time
 from pathlib import Path
 
+from block_worker import BlockWorker
+from bench_floor import compiled_loops
+
 HERE = Path(__file__).resolve().parent
 SCENE = HERE.parent / "examples" / "hexanematic.toml"
 ISLAND = HERE.parent / "examples" / "island.toml"
@@ -135,25 +138,15 @@ def probe_worker(counts: list[int]) -> None:
             for i in range(c * 1024, min(x.shape[0], (c + 1) * 1024)):
                 out[i] = math.exp(x[i])
 
-    @numba.njit(parallel=True, cache=False)
-    def triad(a, b, c, s):
-        for i in numba.prange(a.size):
-            a[i] = b[i] + s * c[i]
-
-    @numba.njit(parallel=True, cache=False)
-    def chain(y, iters):
-        for r in numba.prange(y.shape[0]):
-            v = y[r]
-            for _ in range(iters):
-                v = v * 0.999999 + 1e-7
-            y[r] = v
+    floor = compiled_loops(True)  # bench_floor.py's triad and multiply-add chain
+    triad, chain = floor["triad"], floor["fma_chain"]
 
     x = -3.0 * np.random.default_rng(0).random(2_500_000)
     ex = np.empty_like(x)
     n = 80 * 2**20 // 8
     a, b, c = np.zeros(n), np.ones(n), np.full(n, 2.0)
     # as many chains as every count divides (each thread gets the same number of chains)
-    y = np.ones(math.lcm(*counts))
+    y = np.ones((math.lcm(*counts), 1))
     loops = {"exp": lambda: exp_pass(x, ex), "triad": lambda: triad(a, b, c, 3.0),
              "chain": lambda: chain(y, 40_000_000 // len(y))}
     for k in counts:  # compile and fault the pages in at every count
@@ -190,30 +183,9 @@ def _steal() -> float | None:
         return None
 
 
-class Worker:
-    def __init__(self, rows: int, threads: int, warmup: int, island: float,
-                 probe: list[int] | None = None):
-        what = (["--probe-worker", ",".join(map(str, probe))] if probe else
-                ["--worker", str(threads), "--rows", str(rows), "--warmup", str(warmup),
-                 "--island", str(island)])
-        self.proc = subprocess.Popen(
-            [sys.executable, __file__, *what], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-            text=True, env={**os.environ, "PYTHONWARNINGS": "ignore"})
-
-    def read(self) -> dict:
-        line = self.proc.stdout.readline()
-        if not line:
-            raise RuntimeError(f"worker exited with {self.proc.wait()}")
-        return json.loads(line)
-
-    def block(self, steps: int) -> dict:
-        self.proc.stdin.write(f"{steps}\n")
-        self.proc.stdin.flush()
-        return self.read()
-
-    def close(self) -> None:
-        self.proc.stdin.close()
-        self.proc.wait()
+def _worker(rows: int, threads: int, warmup: int, island: float) -> BlockWorker:
+    return BlockWorker(__file__, ["--worker", str(threads), "--rows", str(rows),
+                                  "--warmup", str(warmup), "--island", str(island)])
 
 
 def main() -> None:
@@ -249,19 +221,20 @@ def main() -> None:
     top = int(numba.config.NUMBA_NUM_THREADS)
     counts = ([int(k) for k in args.threads.split(",")] if args.threads
               else list(range(1, top + 1)))
-    workers = {k: Worker(args.rows, k, args.warmup, args.island) for k in counts}
+    workers = {k: _worker(args.rows, k, args.warmup, args.island) for k in counts}
     ready = {k: w.read() for k, w in workers.items()}
-    probe = None if args.no_probe or len(counts) < 2 else Worker(0, 0, 0, 0.0, probe=counts)
+    probe = (None if args.no_probe or len(counts) < 2 else
+             BlockWorker(__file__, ["--probe-worker", ",".join(map(str, counts))]))
     if probe is not None:
         probe.read()
     rounds, probes = [], []
     for b in range(args.blocks):
-        rounds.append({k: workers[k].block(args.steps) for k in counts})
+        rounds.append({k: workers[k].block(str(args.steps)) for k in counts})
         print(f"  block {b + 1}/{args.blocks}: " + ", ".join(
             f"{k} thr {r['wall']:.3f} s/step" for k, r in rounds[-1].items()),
             file=sys.stderr, flush=True)
         if probe is not None:
-            probes.append(probe.block(1))
+            probes.append(probe.block())
     for w in [*workers.values(), *([probe] if probe is not None else [])]:
         w.close()
 
